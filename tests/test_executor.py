@@ -1,0 +1,167 @@
+"""The value-iteration executor: message passing, invariances, training, pretrained weights."""
+
+import numpy as np
+import pytest
+import torch
+
+from cnaplib.executor import (
+    ExecutorConfig,
+    MDPGraphs,
+    MessagePassing,
+    ValueIterationExecutor,
+    evaluate_executor,
+    train_executor,
+)
+from cnaplib.mdp import greedy_policy, random_mdp, random_mdps, value_iteration
+from cnaplib.weights import PRETRAINED, load_pretrained, pretrained_info, validate
+
+
+def messages_edge_by_edge(layer, h, adjacency, edge_h):
+    """The message layer applied literally: M([h_s, h_s', e_ss']) per edge, then aggregated."""
+    n = h.shape[0]
+    out = torch.zeros_like(h)
+    for i in range(n):
+        msgs = [
+            layer.message(torch.cat([h[i], h[j], edge_h[i, j]]))
+            for j in range(n)
+            if adjacency[i, j] > 0
+        ]
+        if msgs:
+            stacked = torch.stack(msgs)
+            out[i] = stacked.sum(0) if layer.aggregation == "sum" else stacked.amax(0)
+    return h + out
+
+
+@pytest.mark.parametrize("aggregation", ["sum", "max"])
+def test_message_passing_equals_edge_by_edge(aggregation):
+    torch.manual_seed(0)
+    n, hd = 7, 6
+    layer = MessagePassing(hd, aggregation)
+    h = torch.randn(n, hd)
+    adjacency = (torch.rand(n, n) < 0.4).float()
+    adjacency[3] = 0  # a node with no incoming message
+    edge_h = torch.randn(n, n, hd) * adjacency[..., None]
+    expected = messages_edge_by_edge(layer, h, adjacency, edge_h)
+    got = layer(h, adjacency, edge_h=edge_h)
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("aggregation", ["sum", "max"])
+def test_executor_is_equivariant_to_permuting_states(aggregation):
+    torch.manual_seed(0)
+    executor = ValueIterationExecutor(ExecutorConfig(aggregation=aggregation, layernorm=True))
+    mdp = random_mdp("erdos-renyi", 12, 3, seed=1, structure="per-action")
+    perm = np.random.default_rng(0).permutation(12)
+    values = executor.predict_values(mdp, 5)
+    permuted = executor.predict_values(mdp.permuted(perm), 5)
+    np.testing.assert_allclose(permuted, values[:, perm], rtol=1e-4, atol=1e-5)
+
+
+def test_executor_is_invariant_to_permuting_actions():
+    torch.manual_seed(0)
+    executor = ValueIterationExecutor()
+    mdp = random_mdp("erdos-renyi", 10, 4, seed=2, structure="per-action")
+    order = [2, 0, 3, 1]
+    swapped = type(mdp)(mdp.transitions[order], mdp.rewards[:, order], mdp.gamma)
+    np.testing.assert_allclose(executor.predict_values(mdp, 4), executor.predict_values(swapped, 4), rtol=1e-5, atol=1e-6)
+
+
+def test_shapes_and_batching():
+    torch.manual_seed(0)
+    executor = ValueIterationExecutor()
+    mdps = random_mdps("grid", 3, 20, 5, seed=0)
+    graphs = MDPGraphs.from_mdps(mdps)
+    assert graphs.adjacency.shape == (3, 5, 20, 20)
+    delta = executor(torch.zeros(4, 3, 20), graphs)
+    assert delta.shape == (4, 3, 20)
+    trace = executor.rollout(graphs, 6)
+    assert trace.shape == (7, 3, 20) and torch.all(trace[0] == 0)
+    one = executor.predict_values(mdps[1], 6)
+    assert one.shape == (7, 20)
+    np.testing.assert_allclose(one, trace[:, 1].numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_a_training_step_lowers_the_loss():
+    torch.manual_seed(0)
+    executor = ValueIterationExecutor()
+    mdp = random_mdp("erdos-renyi", 20, 5, seed=0)
+    trace = torch.as_tensor(value_iteration(mdp).values, dtype=torch.float32)
+    graphs = MDPGraphs.from_mdps([mdp])
+    x, y = trace[:-1, None], (trace[1:] - trace[:-1])[:, None]
+    before = torch.mean((executor(x, graphs) - y) ** 2)
+    grads = torch.autograd.grad(before, list(executor.parameters()))
+    sq_norm = sum((g**2).sum() for g in grads)
+    # A step that first-order Taylor says removes 10% of the loss.
+    lr = 0.1 * before.item() / sq_norm.item()
+    with torch.no_grad():
+        for p, g in zip(executor.parameters(), grads):
+            p -= lr * g
+    after = torch.mean((executor(x, graphs) - y) ** 2)
+    assert after.item() < before.item()
+
+
+def test_training_is_deterministic_and_learns():
+    mdps = random_mdps("erdos-renyi", 30, 20, 5, seed=7)
+    a, hist_a = train_executor(mdps, seed=3, progress=False)
+    b, hist_b = train_executor(mdps, seed=3, progress=False)
+    for (name, pa), (_, pb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert torch.equal(pa, pb), name
+    assert hist_a.losses == hist_b.losses
+    # Even 30 graphs teach it a lot: the late loss is far below the early loss.
+    assert np.mean(hist_a.losses[-200:]) < 0.2 * np.mean(hist_a.losses[:200])
+
+
+def test_rollout_length_and_metrics():
+    executor = load_pretrained("erdos-renyi-20x5")
+    mdps = random_mdps("erdos-renyi", 4, 20, 5, seed=123)
+    scores = evaluate_executor(executor, mdps)
+    assert scores.n_iterations.tolist() == [value_iteration(m).n_iterations for m in mdps]
+    assert scores.mse.shape == scores.accuracy.shape == (4,)
+    assert ((0 <= scores.accuracy) & (scores.accuracy <= 100)).all()
+    # Hand check of one graph's metrics.
+    mdp = mdps[0]
+    vi = value_iteration(mdp)
+    v = executor.predict_values(mdp, vi.n_iterations)[-1]
+    assert scores.mse[0] == pytest.approx(np.mean((v - vi.values[-1]) ** 2), rel=1e-5)
+    assert scores.accuracy[0] == pytest.approx(100 * np.mean(greedy_policy(mdp, v) == vi.policy))
+
+
+@pytest.mark.parametrize("name", list(PRETRAINED))
+def test_pretrained_weights_load_and_reach_their_recorded_accuracy(name):
+    info = pretrained_info(name)
+    assert info["command"] == f"python -m cnaplib train-executor {name}"
+    executor = load_pretrained(name)
+    measured = validate(executor, PRETRAINED[name])
+    for family, rec in info["validation"].items():
+        assert measured[family]["accuracy_mean"] == pytest.approx(rec["accuracy_mean"], abs=1e-6)
+        assert measured[family]["mse_mean"] == pytest.approx(rec["mse_mean"], rel=1e-4)
+
+
+def test_shipped_erdos_renyi_executor_is_accurate():
+    # Must-show 3 of the foundation issue: at least 95% on fresh 20x5 graphs.
+    info = pretrained_info("erdos-renyi-20x5")["validation"]
+    assert info["erdos-renyi"]["accuracy_mean"] >= 95
+    assert info["barabasi-albert"]["accuracy_mean"] >= 95
+
+
+def test_bad_executor_arguments():
+    with pytest.raises(ValueError, match="aggregation must be one of"):
+        ExecutorConfig(aggregation="mean")
+    with pytest.raises(ValueError, match="hidden_dim must be a positive integer"):
+        ExecutorConfig(hidden_dim=0)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        ExecutorConfig(lr_schedule="step")
+    with pytest.raises(ValueError, match="n_steps must be a non-negative integer"):
+        ValueIterationExecutor().predict_values(random_mdp("line", 5, 2), -1)
+    with pytest.raises(ValueError, match="name must be one of"):
+        load_pretrained("erdos-renyi-99x9")
+
+
+def test_mixed_shapes_are_scored_in_order():
+    executor = load_pretrained("erdos-renyi-20x5")
+    mdps = [random_mdp("line", 5, 2, seed=0), random_mdp("line", 6, 3, seed=0), random_mdp("line", 5, 2, seed=1)]
+    mixed = evaluate_executor(executor, mdps)
+    for i, m in enumerate(mdps):
+        alone = evaluate_executor(executor, [m])
+        assert mixed.accuracy[i] == alone.accuracy[0]
+        assert mixed.mse[i] == pytest.approx(alone.mse[0], rel=1e-5)
