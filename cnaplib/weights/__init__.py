@@ -80,6 +80,12 @@ def _check_name(name: str) -> PretrainedSpec:
     return PRETRAINED[name]
 
 
+def binned_means(values: list[float], n_bins: int) -> list[float]:
+    """The mean of each of ``n_bins`` consecutive chunks: a training curve small enough for JSON."""
+    chunks = np.array_split(np.asarray(values, dtype=np.float64), min(n_bins, len(values)))
+    return [float(c.mean()) for c in chunks]
+
+
 def validate(executor: ValueIterationExecutor, spec: PretrainedSpec) -> dict:
     """Accuracy and MSE of ``executor`` on 40 fresh graphs of each family in ``spec.validate_on``."""
     out = {}
@@ -115,6 +121,7 @@ def train_pretrained(name: str, out_dir: str | Path = WEIGHTS_DIR, *, progress: 
         "training_seconds": round(history.seconds, 2),
         "n_updates": len(history.losses),
         "final_loss": float(np.mean(history.losses[-100:])),
+        "loss_curve": binned_means(history.losses, 100),
         "validation": validate(executor, spec),
         "sha256": hashlib.sha256(data).hexdigest(),
     }
