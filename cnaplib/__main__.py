@@ -17,7 +17,47 @@ def _train_executor(args) -> int:
     return 0
 
 
+def _budget(args) -> str:
+    """--budget, else CNAP_BUDGET, else quick; a bad CNAP_BUDGET is a usage error, not a traceback.
+
+    ``args.parser`` is the subcommand's parser, set with set_defaults, so the error reads as argparse's.
+    """
+    from .experiments import current_budget
+
+    if args.budget is not None:
+        return args.budget
+    try:
+        return current_budget()
+    except ValueError as e:
+        args.parser.error(str(e))
+
+
+def _reproduce(args) -> int:
+    from .experiments import reproduce
+
+    budget = _budget(args)
+    summary = reproduce(args.name, budget, args.results_dir, progress=not args.quiet)
+    print(
+        f"{args.name} ({budget}): executed {len(summary.executed)} runs, skipped {len(summary.skipped)} "
+        f"already done, in {summary.seconds:.1f}s; results in {summary.directory}"
+    )
+    return 0
+
+
+def _report(args) -> int:
+    from .report import format_table, table
+
+    df = table(args.name, args.budget, args.results_dir)
+    if args.csv:
+        df.to_csv(sys.stdout, index=False)
+    else:
+        print(format_table(df))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    from .experiments import BUDGETS, EXPERIMENTS, RESULTS_DIR
+    from .report import TABLES
     from .weights import PRETRAINED, WEIGHTS_DIR
 
     parser = argparse.ArgumentParser(prog="python -m cnaplib", description=__doc__)
@@ -28,6 +68,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out-dir", default=str(WEIGHTS_DIR), help="where NAME.pt and NAME.json go")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_train_executor)
+
+    p = sub.add_parser("reproduce", help="run an experiment's missing runs and store one JSON per run")
+    p.add_argument("name", choices=list(EXPERIMENTS), help="which experiment")
+    p.add_argument("--budget", choices=BUDGETS, default=None, help="default: $CNAP_BUDGET, else quick")
+    p.add_argument("--results-dir", default=str(RESULTS_DIR), help="root of the results store (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_reproduce, parser=p)
+
+    p = sub.add_parser("report", help="print a table: ours beside the dissertation's numbers")
+    p.add_argument("name", choices=list(TABLES), help="which table")
+    p.add_argument("--budget", choices=BUDGETS, default=None, help="default: full where all its results exist, else quick")
+    p.add_argument("--results-dir", default=str(RESULTS_DIR), help="root of the results store (default: %(default)s)")
+    p.add_argument("--csv", action="store_true", help="print the table as CSV (one line per cell)")
+    p.set_defaults(func=_report, parser=p)
 
     args = parser.parse_args(argv)
     return args.func(args)

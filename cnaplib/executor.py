@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 from torch import nn
-from tqdm.auto import tqdm
+from tqdm import tqdm  # text bars; tqdm.auto warns where ipywidgets is absent
 
 from .mdp import TabularMDP, bellman_q, stack_mdps, value_iteration_batch
 

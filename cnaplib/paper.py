@@ -1,0 +1,167 @@
+"""The dissertation's published numbers, transcribed once, as reference data.
+
+These are the dissertation's numbers, never ours: nothing in this module is computed. The
+report (:mod:`cnaplib.report`) puts them beside what :mod:`cnaplib.experiments` measures.
+
+Each table is typed in below in the dissertation's own layout (one text line per table row,
+``mean std`` pairs in the printed column order), so it can be checked against the source by
+eye, and parsed into::
+
+    PAPER[table][(row, column, metric)] = (mean, std)
+
+``row`` is a graph family as :data:`cnaplib.mdp.GRAPH_FAMILIES` names it (``"erdos-renyi"``) or
+a model (``"xlvin-r"``); ``column`` is a size label ``"SxA"`` (``"20x5"``) or an environment id;
+``metric`` is ``"mse"``, ``"accuracy"`` (%) or ``"reward"``. :data:`DISPLAY_NAMES` holds the
+printed names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+DISPLAY_NAMES: dict[str, str] = {
+    "erdos-renyi": "Erdős–Rényi",
+    "barabasi-albert": "Barabási–Albert",
+    "star": "Star",
+    "caveman": "Caveman",
+    "caterpillar": "Caterpillar",
+    "lobster": "Lobster",
+    "tree": "Tree",
+    "grid": "Grid",
+    "ladder": "Ladder",
+    "line": "Line",
+    "ppo": "PPO Baseline",
+    "xlvin-r": "XLVIN-R",
+    "xlvin-b": "XLVIN-B",
+}
+"""printed name of every row key used in :data:`PAPER`"""
+
+
+@dataclass(frozen=True)
+class PaperTable:
+    """Where a published table comes from and how its numbers were made."""
+
+    caption: str
+    """the dissertation's caption, shortened"""
+    section: str
+    """the section of the dissertation that holds it"""
+    rows: tuple[str, ...]
+    """row keys in printed order"""
+    columns: tuple[str, ...]
+    """column keys in printed order"""
+    metrics: tuple[str, ...]
+    """metric keys per column, in printed order"""
+    spread: str
+    """what its ``± std`` is taken over"""
+
+
+# --------------------------------------------------------------------------------------------
+# The transcriptions. Columns: for each column, for each metric, "mean std".
+# --------------------------------------------------------------------------------------------
+
+_TABLE_4_1_1 = """
+erdos-renyi      0.57 0.7   98.1 2.7
+barabasi-albert  0.47 0.5   98.6 2.2
+"""
+
+_TABLE_4_1_2 = """
+star             2.22 4.4  100.0 0.0
+caveman          1.66 1.1   98.1 2.7
+caterpillar      1.33 1.4   97.6 3.2
+lobster          1.44 2.5   97.4 4.0
+tree             1.40 1.5   94.5 5.0
+grid             0.66 0.7   94.1 6.1
+ladder           0.68 0.7   90.1 5.9
+line             1.02 1.0   90.8 6.6
+"""
+
+_TABLE_4_1_3 = """
+erdos-renyi      0.49 0.2   98.8 1.5   1.96 0.2   99.4 0.8
+barabasi-albert  0.48 0.3   99.1 1.3   1.98 0.2   99.3 0.9
+star             1.12 1.1   99.9 0.4   2.07 0.8  100.0 0.2
+caveman          0.62 0.2   98.0 2.1   1.98 0.2   97.5 1.3
+caterpillar      0.71 0.3   94.0 3.7   1.93 0.2   96.7 1.5
+lobster          0.76 0.3   91.2 4.5   1.96 0.2   94.6 2.0
+tree             0.71 0.3   95.2 3.0   2.00 0.3   94.2 2.2
+grid             0.58 0.3   92.4 4.0   2.02 0.2   91.2 3.0
+ladder           0.70 0.2   92.2 3.8   2.05 0.2   90.8 3.1
+line             0.84 0.3   90.0 4.3   2.10 0.2   87.6 3.5
+"""
+
+_TABLE_4_2_1 = """
+ppo               94.1 22.2   -479.1 20.9   -200.0  0.0
+xlvin-r          199.6  0.4   -265.5 64.6   -182.3 16.0
+xlvin-b          186.3  6.85  -224.7 68.9   -162.2 18.3
+"""
+
+_GRAPH_SPREAD = "the 40 test graphs of a cell"
+
+TABLES: dict[str, PaperTable] = {
+    "table-4.1.1": PaperTable(
+        "MSE of the state-value function and accuracy of the policy on graphs like the training graphs",
+        "4.1",
+        ("erdos-renyi", "barabasi-albert"),
+        ("20x5",),
+        ("mse", "accuracy"),
+        _GRAPH_SPREAD,
+    ),
+    "table-4.1.2": PaperTable(
+        "Out-of-distribution graph structures, same size as the training graphs",
+        "4.1",
+        ("star", "caveman", "caterpillar", "lobster", "tree", "grid", "ladder", "line"),
+        ("20x5",),
+        ("mse", "accuracy"),
+        _GRAPH_SPREAD,
+    ),
+    "table-4.1.3": PaperTable(
+        "Out-of-distribution (larger) graph sizes",
+        "4.1",
+        ("erdos-renyi", "barabasi-albert", "star", "caveman", "caterpillar", "lobster", "tree", "grid", "ladder", "line"),
+        ("50x10", "100x20"),
+        ("mse", "accuracy"),
+        _GRAPH_SPREAD,
+    ),
+    "table-4.2.1": PaperTable(
+        "Mean episodic rewards of PPO Baseline and two XLVIN agents (100 test episodes)",
+        "4.2.1",
+        ("ppo", "xlvin-r", "xlvin-b"),
+        ("CartPole-v1", "Acrobot-v1", "MountainCar-v0"),
+        ("reward",),
+        "5 seeds",
+    ),
+}
+"""how each transcribed table is laid out and what its spread means"""
+
+_TEXT = {
+    "table-4.1.1": _TABLE_4_1_1,
+    "table-4.1.2": _TABLE_4_1_2,
+    "table-4.1.3": _TABLE_4_1_3,
+    "table-4.2.1": _TABLE_4_2_1,
+}
+
+
+def _parse(name: str) -> dict[tuple[str, str, str], tuple[float, float]]:
+    """Turn one transcription into ``{(row, column, metric): (mean, std)}``, checking its shape."""
+    spec = TABLES[name]
+    keys = [(c, m) for c in spec.columns for m in spec.metrics]
+    lines = [line.split() for line in _TEXT[name].strip().splitlines()]
+    if [line[0] for line in lines] != list(spec.rows):
+        raise AssertionError(f"{name}: transcribed rows {[line[0] for line in lines]} != {spec.rows}")
+    out = {}
+    for row, *numbers in lines:
+        if len(numbers) != 2 * len(keys):
+            raise AssertionError(f"{name}, row {row}: expected {2 * len(keys)} numbers, got {len(numbers)}")
+        for i, (column, metric) in enumerate(keys):
+            out[(row, column, metric)] = (float(numbers[2 * i]), float(numbers[2 * i + 1]))
+    return out
+
+
+PAPER: dict[str, dict[tuple[str, str, str], tuple[float, float]]] = {name: _parse(name) for name in TABLES}
+"""``PAPER[table][(row, column, metric)] = (mean, std)``: the dissertation's numbers"""
+
+
+def paper_value(table: str, row: str, column: str, metric: str) -> tuple[float, float] | None:
+    """The dissertation's ``(mean, std)`` for one cell, or None where it publishes none."""
+    if table not in PAPER:
+        raise ValueError(f"table must be one of {list(PAPER)}, got {table!r}")
+    return PAPER[table].get((row, column, metric))

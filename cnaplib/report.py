@@ -1,0 +1,220 @@
+"""Tables of our results beside the dissertation's published numbers.
+
+A table is declared (:class:`TableSpec`) by the experiment whose results feed it, its rows,
+columns and metrics, which runs make each cell, and how a cell's runs reduce to per-item values
+(one value per test graph, per seed, ...). :func:`table` builds the long-format DataFrame
+
+    row, column, metric, ours_mean, ours_std, n, paper_mean, paper_std, budget
+
+with one line per cell; :func:`format_table` renders it for people. Our numbers come only from
+result files written by :func:`cnaplib.experiments.reproduce`; a cell with no result has NaN and
+``n = 0``, never a made-up value. The paper columns come from :mod:`cnaplib.paper`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from .experiments import RESULTS_DIR, check_budget, get_experiment, load_results
+from .paper import DISPLAY_NAMES, PAPER
+from .paper import TABLES as PAPER_TABLES
+
+COLUMNS = ["row", "column", "metric", "ours_mean", "ours_std", "n", "paper_mean", "paper_std", "budget"]
+
+METRIC_LABELS = {
+    "mse": "MSE",
+    "accuracy": "Accuracy %",
+    "reward-greedy-accuracy": "r-greedy acc. %",
+    "reward": "Reward",
+}
+"""printed name of each metric"""
+
+METRIC_NOTES = {
+    "reward-greedy-accuracy": "accuracy of argmax_a r(s, a), a policy that plans nothing (our baseline)",
+}
+"""what an extra metric of ours means, printed under the table"""
+
+_DECIMALS = {"mse": 2, "accuracy": 1, "reward-greedy-accuracy": 1, "reward": 1}
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """How one report table is made from one experiment's results."""
+
+    name: str
+    """its id, e.g. 'table-4.1.1' (the dissertation's numbering)"""
+    experiment: str
+    """the experiment (cnaplib.experiments.EXPERIMENTS) whose results feed it"""
+    rows: tuple[str, ...]
+    """row keys, in printed order"""
+    columns: tuple[str, ...]
+    """column keys, in printed order"""
+    metrics: tuple[str, ...]
+    """metrics per column: the dissertation's, then any of ours"""
+    cell_runs: Callable[[str, str], list[str]]
+    """(row, column) -> the run ids whose results make that cell"""
+    values: Callable[[list[dict], str], np.ndarray]
+    """(results of a cell's runs, metric) -> one value per item; mean and std are taken over them"""
+    items: str = "test graphs"
+    """what n counts, for the printed table"""
+
+
+def _family_size_run(row: str, column: str) -> list[str]:
+    """Table 4.1.x: the cell (family, 'SxA') is the single run '<family>-<SxA>'."""
+    return [f"{row}-{column}"]
+
+
+def _per_graph(results: list[dict], metric: str) -> np.ndarray:
+    """Table 4.1.x: the per-graph values of ``metric``, over all the cell's runs."""
+    return np.concatenate([np.asarray(r["per_graph"][metric], dtype=float) for r in results])
+
+
+def _table_4_1(name: str) -> TableSpec:
+    paper = PAPER_TABLES[name]
+    return TableSpec(
+        name, "table-4.1", paper.rows, paper.columns, (*paper.metrics, "reward-greedy-accuracy"), _family_size_run, _per_graph
+    )
+
+
+TABLES: dict[str, TableSpec] = {name: _table_4_1(name) for name in ("table-4.1.1", "table-4.1.2", "table-4.1.3")}
+"""every report table, by name"""
+
+
+def get_table(name: str) -> TableSpec:
+    """The table called ``name``; ValueError listing the valid names otherwise."""
+    if name not in TABLES:
+        raise ValueError(f"table must be one of {list(TABLES)}, got {name!r}")
+    return TABLES[name]
+
+
+def _needed_runs(spec: TableSpec) -> set[str]:
+    return {run_id for row in spec.rows for column in spec.columns for run_id in spec.cell_runs(row, column)}
+
+
+def available_budget(name: str, results_dir: str | Path = RESULTS_DIR) -> str:
+    """``full`` if every run table ``name`` needs has a current full-budget result, else ``quick``."""
+    spec = get_table(name)
+    full = load_results(spec.experiment, "full", results_dir)
+    return "full" if _needed_runs(spec) <= set(full) else "quick"
+
+
+def table(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> pd.DataFrame:
+    """Table ``name``: one line per (row, column, metric), ours beside the dissertation's.
+
+    ``budget=None`` takes ``full`` when every needed full-budget result exists, else ``quick``.
+    ``ours_std`` is the population std (ddof=0) over the items (test graphs for table 4.1), as
+    the dissertation's ``± std`` is over its 40 test graphs; ``n`` counts the items.
+    """
+    spec = get_table(name)
+    get_experiment(spec.experiment)  # fail early on a table wired to an unknown experiment
+    budget = available_budget(name, results_dir) if budget is None else check_budget(budget)
+    results = load_results(spec.experiment, budget, results_dir)
+    paper = PAPER.get(name, {})
+    lines = []
+    for row in spec.rows:
+        for column in spec.columns:
+            run_ids = spec.cell_runs(row, column)
+            have = all(r in results for r in run_ids)  # a cell is all its runs or nothing
+            for metric in spec.metrics:
+                if have:
+                    values = spec.values([results[r] for r in run_ids], metric)
+                    mean, std, n = float(np.mean(values)), float(np.std(values)), int(len(values))
+                else:
+                    mean, std, n = math.nan, math.nan, 0
+                p_mean, p_std = paper.get((row, column, metric), (math.nan, math.nan))
+                lines.append([row, column, metric, mean, std, n, p_mean, p_std, budget])
+    df = pd.DataFrame(lines, columns=COLUMNS)
+    df.attrs["table"] = name
+    return df
+
+
+# --------------------------------------------------------------------------------------------
+# Rendering
+# --------------------------------------------------------------------------------------------
+
+
+def _decimals(x: float, at_least: int) -> int:
+    """Decimals to print a transcribed number without losing any of its digits."""
+    text = repr(float(x))
+    return max(at_least, min(4, len(text.split(".")[1].rstrip("0")))) if "." in text and "e" not in text else at_least
+
+
+def _pm(mean: float, std: float, decimals: int, exact: bool = False) -> str:
+    if math.isnan(mean):
+        return "—"
+    if exact:  # paper numbers: every transcribed digit
+        decimals = max(_decimals(mean, decimals), _decimals(std, decimals))
+    return f"{mean:.{decimals}f} ± {std:.{decimals}f}"
+
+
+def side_by_side(df: pd.DataFrame) -> pd.DataFrame:
+    """A :func:`table` DataFrame pivoted for people: one line per row, one column per (column, metric).
+
+    Each cell reads ``ours mean ± std | paper mean ± std`` (only ours for a metric the
+    dissertation does not publish). The notebooks display this; :func:`format_table` prints it.
+    """
+    name = df.attrs.get("table", "")
+    columns = list(dict.fromkeys(df["column"]))
+    metrics = list(dict.fromkeys(df["metric"]))
+    rows = list(dict.fromkeys(df["row"]))
+    published = set(df.loc[df["paper_mean"].notna(), "metric"])
+    cells = {}
+    for line in df.itertuples(index=False):
+        d = _DECIMALS.get(line.metric, 2)
+        text = _pm(line.ours_mean, line.ours_std, d)
+        if line.metric in published:
+            text += f" | {_pm(line.paper_mean, line.paper_std, d, exact=True)}"
+        cells[(line.row, line.column, line.metric)] = text
+    out = pd.DataFrame(
+        [[cells[(r, c, m)] for c in columns for m in metrics] for r in rows],
+        index=[DISPLAY_NAMES.get(r, r) for r in rows],
+        columns=[f"{c} {METRIC_LABELS.get(m, m)}" for c in columns for m in metrics],
+    )
+    out.index.name = "Graph type" if name in TABLES and TABLES[name].experiment == "table-4.1" else ""
+    return out
+
+
+def format_table(df: pd.DataFrame) -> str:
+    """A text rendering of a :func:`table` DataFrame: :func:`side_by_side`, then where the numbers come from."""
+    name = df.attrs.get("table", "")
+    published = set(df.loc[df["paper_mean"].notna(), "metric"])
+    metrics = list(dict.fromkeys(df["metric"]))
+    notes = [f"{METRIC_LABELS.get(m, m)}: ours only; {METRIC_NOTES.get(m, 'not in the dissertation')}" for m in metrics if m not in published]
+    return "\n".join(
+        [_title(name), "each cell: ours mean ± std | dissertation mean ± std", side_by_side(df).to_string(), provenance(df), *notes]
+    )
+
+
+def _title(name: str) -> str:
+    if name in PAPER_TABLES:
+        paper = PAPER_TABLES[name]
+        return f"{name.replace('table-', 'Table ')} (section {paper.section}): {paper.caption}"
+    return name
+
+
+def provenance(df: pd.DataFrame) -> str:
+    """The lines that say where our numbers come from, and what is missing."""
+    name = df.attrs.get("table", "")
+    items = TABLES[name].items if name in TABLES else "items"
+    budgets = ", ".join(sorted(set(df["budget"])))
+    ns = sorted(set(int(n) for n in df["n"] if n > 0))
+    text = f"ours: budget {budgets}; "
+    text += f"n = {', '.join(map(str, ns))} {items} per cell, std over {items}" if ns else "no results yet"
+    missing = df.loc[df["n"] == 0, ["row", "column"]].drop_duplicates()
+    if len(missing) and name in TABLES:
+        text += (
+            f"; {len(missing)} cells have no result yet "
+            f"(python -m cnaplib reproduce {TABLES[name].experiment} --budget {budgets})"
+        )
+    if name in PAPER_TABLES:
+        text += f"\ndissertation: std over {PAPER_TABLES[name].spread}"
+    return text
+
+
+__all__ = ["COLUMNS", "TABLES", "TableSpec", "available_budget", "format_table", "get_table", "provenance", "side_by_side", "table"]

@@ -1,0 +1,144 @@
+"""Report tables: exact columns, a line for every published cell, paper values, budgets, CLI."""
+
+from __future__ import annotations
+
+import io
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cnaplib import experiments, report
+from cnaplib.__main__ import main
+from cnaplib.io import read_json
+from cnaplib.paper import PAPER, TABLES as PAPER_TABLES
+from fixtures_table_4_1 import make_small, tiny_executor  # noqa: F401 (pytest fixture)
+
+HEADER = "row,column,metric,ours_mean,ours_std,n,paper_mean,paper_std,budget"
+TABLE_4_1 = ("table-4.1.1", "table-4.1.2", "table-4.1.3")
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory, tiny_executor):
+    """A results folder with every table-4.1 run at quick budget (small), and its patches active."""
+    root = tmp_path_factory.mktemp("results")
+    with pytest.MonkeyPatch.context() as mp:
+        n = make_small(mp, tiny_executor)
+        experiments.reproduce("table-4.1", "quick", root, progress=False)
+        yield root, n, mp
+
+
+@pytest.mark.parametrize("name", TABLE_4_1)
+def test_table_has_the_columns_and_a_line_per_paper_cell(store, name):
+    root, n, _ = store
+    df = report.table(name, results_dir=root)
+    assert list(df.columns) == report.COLUMNS == HEADER.split(",")
+    cells = set(zip(df["row"], df["column"], df["metric"]))
+    assert set(PAPER[name]) <= cells  # every published cell
+    assert len(cells) == len(df)  # one line each
+    paper = PAPER_TABLES[name]
+    assert len(df) == len(paper.rows) * len(paper.columns) * (len(paper.metrics) + 1)
+    assert (df["budget"] == "quick").all() and (df["n"] == n).all()
+
+
+@pytest.mark.parametrize("name", TABLE_4_1)
+def test_paper_values_are_paper_py(store, name):
+    root, _, _ = store
+    df = report.table(name, results_dir=root).set_index(["row", "column", "metric"])
+    for key, (mean, std) in PAPER[name].items():
+        assert (df.loc[key, "paper_mean"], df.loc[key, "paper_std"]) == (mean, std)
+    ours_only = df.xs("reward-greedy-accuracy", level="metric")
+    assert ours_only["paper_mean"].isna().all() and ours_only["paper_std"].isna().all()
+
+
+def test_ours_values_are_the_stored_per_graph_values(store):
+    root, n, _ = store
+    df = report.table("table-4.1.3", results_dir=root).set_index(["row", "column", "metric"])
+    raw = read_json(root / "quick" / "table-4.1" / "grid-100x20.json")["per_graph"]
+    for metric in ("mse", "accuracy", "reward-greedy-accuracy"):
+        line = df.loc[("grid", "100x20", metric)]
+        assert line["ours_mean"] == pytest.approx(np.mean(raw[metric]))
+        assert line["ours_std"] == pytest.approx(np.std(raw[metric]))
+        assert len(raw[metric]) == n
+
+
+def test_missing_results_are_nan_never_invented(tmp_path, store):
+    df = report.table("table-4.1.1", results_dir=tmp_path)
+    assert df["ours_mean"].isna().all() and df["ours_std"].isna().all() and (df["n"] == 0).all()
+    assert df["paper_mean"].notna().sum() == len(PAPER["table-4.1.1"])
+    assert "no result" in report.format_table(df)
+
+
+def test_budget_none_prefers_complete_full_results(tmp_path, store):
+    root, _, _ = store
+    assert report.available_budget("table-4.1.1", root) == "quick"
+    # full results for table 4.1.1's two cells only: enough for it, not for table 4.1.2
+    experiments.reproduce("table-4.1", "full", tmp_path, progress=False, run_ids=["erdos-renyi-20x5", "barabasi-albert-20x5"])
+    assert (report.table("table-4.1.1", results_dir=tmp_path)["budget"] == "full").all()
+    df = report.table("table-4.1.2", results_dir=tmp_path)
+    assert (df["budget"] == "quick").all() and df["ours_mean"].isna().all()
+
+
+def test_bad_names_raise_naming_the_value(store):
+    root, _, _ = store
+    with pytest.raises(ValueError, match="'table-4.1.9'") as e:
+        report.table("table-4.1.9", results_dir=root)
+    assert all(name in str(e.value) for name in TABLE_4_1)
+    with pytest.raises(ValueError, match="'medium'"):
+        report.table("table-4.1.1", budget="medium", results_dir=root)
+
+
+def test_format_table_shows_ours_and_paper(store):
+    root, n, _ = store
+    text = report.format_table(report.table("table-4.1.2", results_dir=root))
+    for name in ("Star", "Caveman", "Line", "2.22 ± 4.40", "100.0 ± 0.0", "budget quick", f"n = {n} test graphs"):
+        assert name in text, name
+
+
+def test_cli_csv_has_the_exact_header_and_every_cell(store, capsys):
+    root, _, _ = store
+    for name in TABLE_4_1:
+        assert main(["report", name, "--csv", "--results-dir", str(root)]) == 0
+        out = capsys.readouterr().out
+        assert out.splitlines()[0] == HEADER
+        df = pd.read_csv(io.StringIO(out))
+        assert len(df) == len(report.table(name, results_dir=root))
+        assert set(PAPER[name]) <= set(zip(df["row"], df["column"], df["metric"]))
+
+
+def test_cli_text_and_reproduce(store, tmp_path, capsys):
+    root, _, _ = store
+    assert main(["report", "table-4.1.1", "--results-dir", str(root)]) == 0
+    assert "Erdős–Rényi" in capsys.readouterr().out
+    # everything is there already: the CLI reproduce resumes and executes nothing
+    assert main(["reproduce", "table-4.1", "--budget", "quick", "--results-dir", str(root), "--quiet"]) == 0
+    assert "executed 0 runs, skipped 30" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["report", "table-9"], ["reproduce", "table-9"], ["report", "table-4.1.1", "--budget", "medium"]],
+)
+def test_cli_bad_names_are_usage_errors(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert "invalid choice" in capsys.readouterr().err
+
+
+def test_cli_bad_environment_budget_is_a_usage_error(monkeypatch, capsys):
+    monkeypatch.setenv("CNAP_BUDGET", "bogus")
+    with pytest.raises(SystemExit) as e:
+        main(["reproduce", "table-4.1"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "CNAP_BUDGET" in err and "bogus" in err
+
+
+def test_paper_tables_are_complete():
+    for name, spec in PAPER_TABLES.items():
+        assert len(PAPER[name]) == len(spec.rows) * len(spec.columns) * len(spec.metrics)
+        assert all(not math.isnan(m) and s >= 0 for m, s in PAPER[name].values())
+    assert PAPER["table-4.1.3"][("line", "100x20", "accuracy")] == (87.6, 3.5)
+    assert PAPER["table-4.2.1"][("xlvin-b", "CartPole-v1", "reward")] == (186.3, 6.85)
