@@ -1,0 +1,44 @@
+# The single entry point.
+#   make book   set up .venv, execute every notebook (CNAP_BUDGET=quick) and build the book into _build/html
+#   make test   set up .venv, run the unit tests in tests/ and execute every notebook under nbval
+# Both need only Python 3.11 on the machine; everything else comes from requirements.txt.
+
+PYTHON ?= python3.11
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+# One switch for the notebooks and the CLI alike; the book and the tests use the quick budget.
+export CNAP_BUDGET ?= quick
+# Quieter Jupyter: platformdirs paths (no deprecation notice), no debugger frozen-modules notice.
+export JUPYTER_PLATFORM_DIRS := 1
+export PYDEVD_DISABLE_FILE_VALIDATION := 1
+
+BOOK_ARGS := build . --config book/_config.yml --toc book/_toc.yml -W
+NOTEBOOKS := notebooks book
+PYTEST_ARGS := -m "not slow" --timeout=1800 \
+	--nbval-lax --nbval-current-env --nbval-cell-timeout=600 \
+	-p no:cacheprovider -ra
+
+.PHONY: book test venv clean
+
+book: $(STAMP)
+	$(BIN)/jupyter-book $(BOOK_ARGS)
+	@echo "The book is in _build/html: open _build/html/index.html"
+
+# Unit tests and notebooks in one pytest run: nbval collects every .ipynb under notebooks/ and
+# book/ and fails on any cell that raises (lax mode: outputs are not compared).
+test: $(STAMP)
+	$(BIN)/python -m pytest $(PYTEST_ARGS) tests $(NOTEBOOKS)
+
+venv: $(STAMP)
+
+# Reinstalls only when requirements.txt or pyproject.toml change (or .venv is missing).
+$(STAMP): requirements.txt pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -r requirements.txt
+	$(BIN)/python -m pip install -e . --no-deps
+	touch $(STAMP)
+
+clean:
+	rm -rf _build .pytest_cache

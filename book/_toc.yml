@@ -1,0 +1,16 @@
+# Table of contents (Jupyter Book 1.x, sphinx-external-toc). Paths are relative to the
+# repository root, which is the book's source folder (see book/_config.yml).
+format: jb-book
+root: book/intro
+parts:
+  - caption: Chapters
+    chapters:
+      - file: notebooks/01_value_iteration
+      - file: notebooks/02_gnn_executor
+  - caption: Back matter
+    chapters:
+      - file: book/references
+  - caption: Appendix
+    chapters:
+      - file: book/appendix_graph_families
+      - file: book/appendix_hyperparameters
