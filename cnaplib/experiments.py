@@ -366,3 +366,7 @@ EXPERIMENTS["table-4.1"] = Experiment(
     _table_4_1_execute,
     "the pretrained erdos-renyi-20x5 executor on fresh graphs of 10 families at 20x5, 50x10, 100x20",
 )
+
+
+# Experiments declared in their own modules register themselves on import.
+from . import reference_ppo, xlvin_experiments  # noqa: E402,F401  (table-4.2.1, ppo-reference)

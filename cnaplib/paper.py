@@ -11,7 +11,8 @@ eye, and parsed into::
 
 ``row`` is a graph family as :data:`cnaplib.mdp.GRAPH_FAMILIES` names it (``"erdos-renyi"``) or
 a model (``"xlvin-r"``); ``column`` is a size label ``"SxA"`` (``"20x5"``) or an environment id;
-``metric`` is ``"mse"``, ``"accuracy"`` (%) or ``"reward"``. :data:`DISPLAY_NAMES` holds the
+``metric`` is ``"mse"``, ``"accuracy"`` (%) or ``"best-during-training"`` (mean episodic reward
+of the best evaluation during training, the protocol of the dissertation's code). :data:`DISPLAY_NAMES` holds the
 printed names.
 """
 
@@ -33,6 +34,8 @@ DISPLAY_NAMES: dict[str, str] = {
     "ppo": "PPO Baseline",
     "xlvin-r": "XLVIN-R",
     "xlvin-b": "XLVIN-B",
+    "cnaplib": "PPO (cnaplib)",
+    "stable-baselines3": "PPO (Stable-Baselines3)",
 }
 """printed name of every row key used in :data:`PAPER`"""
 
@@ -126,7 +129,9 @@ TABLES: dict[str, PaperTable] = {
         "4.2.1",
         ("ppo", "xlvin-r", "xlvin-b"),
         ("CartPole-v1", "Acrobot-v1", "MountainCar-v0"),
-        ("reward",),
+        # The dissertation's code reports, per seed, the best of the evaluations it ran after
+        # every PPO update: our metric "best-during-training" (cnaplib.xlvin_experiments).
+        ("best-during-training",),
         "5 seeds",
     ),
 }

@@ -31,16 +31,18 @@ METRIC_LABELS = {
     "mse": "MSE",
     "accuracy": "Accuracy %",
     "reward-greedy-accuracy": "r-greedy acc. %",
-    "reward": "Reward",
+    "best-during-training": "best during training",
+    "final": "final",
 }
 """printed name of each metric"""
 
 METRIC_NOTES = {
     "reward-greedy-accuracy": "accuracy of argmax_a r(s, a), a policy that plans nothing (our baseline)",
+    "final": "the final policy on 100 fresh test episodes, chosen without looking at them",
 }
 """what an extra metric of ours means, printed under the table"""
 
-_DECIMALS = {"mse": 2, "accuracy": 1, "reward-greedy-accuracy": 1, "reward": 1}
+_DECIMALS = {"mse": 2, "accuracy": 1, "reward-greedy-accuracy": 1, "best-during-training": 1, "final": 1}
 
 
 @dataclass(frozen=True)
@@ -57,15 +59,15 @@ class TableSpec:
     """column keys, in printed order"""
     metrics: tuple[str, ...]
     """metrics per column: the dissertation's, then any of ours"""
-    cell_runs: Callable[[str, str], list[str]]
-    """(row, column) -> the run ids whose results make that cell"""
+    cell_runs: Callable[[str, str, str], list[str]]
+    """(row, column, budget) -> the run ids whose results make that cell"""
     values: Callable[[list[dict], str], np.ndarray]
     """(results of a cell's runs, metric) -> one value per item; mean and std are taken over them"""
     items: str = "test graphs"
     """what n counts, for the printed table"""
 
 
-def _family_size_run(row: str, column: str) -> list[str]:
+def _family_size_run(row: str, column: str, budget: str) -> list[str]:
     """Table 4.1.x: the cell (family, 'SxA') is the single run '<family>-<SxA>'."""
     return [f"{row}-{column}"]
 
@@ -82,7 +84,39 @@ def _table_4_1(name: str) -> TableSpec:
     )
 
 
+def _seed_runs(row: str, column: str, budget: str) -> list[str]:
+    """Tables 4.2.1 and ppo-reference: the cell (agent, environment) is one run per seed of the budget."""
+    from .xlvin_experiments import SEEDS
+
+    return [f"{row}-{column}-seed{seed}" for seed in SEEDS[budget]]
+
+
+def _per_seed(results: list[dict], metric: str) -> np.ndarray:
+    """Table 4.2.1: one value of ``metric`` (a mean episodic reward) per seed."""
+    return np.array([r[metric] for r in results], dtype=float)
+
+
 TABLES: dict[str, TableSpec] = {name: _table_4_1(name) for name in ("table-4.1.1", "table-4.1.2", "table-4.1.3")}
+TABLES["table-4.2.1"] = TableSpec(
+    "table-4.2.1",
+    "table-4.2.1",
+    PAPER_TABLES["table-4.2.1"].rows,
+    (*PAPER_TABLES["table-4.2.1"].columns, "CartPole-v1-500"),
+    ("best-during-training", "final"),
+    _seed_runs,
+    _per_seed,
+    items="seeds",
+)
+TABLES["ppo-reference"] = TableSpec(
+    "ppo-reference",
+    "ppo-reference",
+    ("cnaplib", "stable-baselines3"),
+    TABLES["table-4.2.1"].columns,
+    ("final",),
+    _seed_runs,
+    _per_seed,
+    items="seeds",
+)
 """every report table, by name"""
 
 
@@ -93,15 +127,15 @@ def get_table(name: str) -> TableSpec:
     return TABLES[name]
 
 
-def _needed_runs(spec: TableSpec) -> set[str]:
-    return {run_id for row in spec.rows for column in spec.columns for run_id in spec.cell_runs(row, column)}
+def _needed_runs(spec: TableSpec, budget: str) -> set[str]:
+    return {run_id for row in spec.rows for column in spec.columns for run_id in spec.cell_runs(row, column, budget)}
 
 
 def available_budget(name: str, results_dir: str | Path = RESULTS_DIR) -> str:
     """``full`` if every run table ``name`` needs has a current full-budget result, else ``quick``."""
     spec = get_table(name)
     full = load_results(spec.experiment, "full", results_dir)
-    return "full" if _needed_runs(spec) <= set(full) else "quick"
+    return "full" if _needed_runs(spec, "full") <= set(full) else "quick"
 
 
 def table(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> pd.DataFrame:
@@ -119,7 +153,7 @@ def table(name: str, budget: str | None = None, results_dir: str | Path = RESULT
     lines = []
     for row in spec.rows:
         for column in spec.columns:
-            run_ids = spec.cell_runs(row, column)
+            run_ids = spec.cell_runs(row, column, budget)
             have = all(r in results for r in run_ids)  # a cell is all its runs or nothing
             for metric in spec.metrics:
                 if have:

@@ -141,4 +141,4 @@ def test_paper_tables_are_complete():
         assert len(PAPER[name]) == len(spec.rows) * len(spec.columns) * len(spec.metrics)
         assert all(not math.isnan(m) and s >= 0 for m, s in PAPER[name].values())
     assert PAPER["table-4.1.3"][("line", "100x20", "accuracy")] == (87.6, 3.5)
-    assert PAPER["table-4.2.1"][("xlvin-b", "CartPole-v1", "reward")] == (186.3, 6.85)
+    assert PAPER["table-4.2.1"][("xlvin-b", "CartPole-v1", "best-during-training")] == (186.3, 6.85)

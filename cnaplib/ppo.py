@@ -1,0 +1,533 @@
+"""PPO on gymnasium vector environments (sections 2.1.4 and 3.5; appendices A.1 and A.5.3).
+
+CleanRL's PPO taken apart into small functions, in the order one reads it: the configuration, a
+rollout, generalised advantage estimation, the clipped loss, the update, evaluation, training.
+
+An agent is any ``nn.Module`` with
+
+    policy_and_value(obs) -> (torch.distributions.Distribution over actions, value (B,))
+    auxiliary_loss(obs, actions, next_obs) -> Tensor | None   # optional: XLVIN's TransE loss
+    on_rollout(obs, actions, next_obs) -> None                  # optional: e.g. a replay buffer
+
+The distribution gives ``sample``, ``mode``, ``log_prob`` (B,) and ``entropy`` (B,): a Categorical
+for Discrete actions, a factorised one (log-probabilities already summed) for MultiDiscrete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode
+from torch import Tensor, nn
+from tqdm import tqdm
+
+from cnaplib.envs import has_vector_entry_point, make_env, make_vector_env, max_episode_steps
+
+# ---------------------------------------------------------------------------------- configuration
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+@dataclass
+class PPOConfig:
+    """PPO hyperparameters (Table A.5.3) and the training budget (section 4.2.1)."""
+
+    lr: float = 3e-4
+    """learning rate of the Adam optimiser"""
+    gamma: float = 0.99
+    """discount factor gamma"""
+    gae_lambda: float = 0.95
+    """lambda of generalised advantage estimation"""
+    clip: float = 0.2
+    """clipping parameter epsilon of the surrogate objective"""
+    value_coef: float = 0.5
+    """coefficient c_vf of the value loss"""
+    entropy_coef: float = 0.01
+    """coefficient c_s of the entropy bonus"""
+    aux_coef: float = 0.001
+    """coefficient lambda of the agent's auxiliary (TransE) loss, equation 3.5.1"""
+    max_grad_norm: float = 0.5
+    """largest global gradient norm; larger gradients are scaled down to it"""
+    norm_adv: bool = True
+    """normalise the advantages over each batch before an update"""
+    lr_decay: bool = False
+    """decay the learning rate linearly towards 0 over all PPO updates"""
+    n_envs: int = 5
+    """number of parallel training environments"""
+    n_rollouts: int = 20
+    """number of rollouts (policy-evaluation phases)"""
+    episodes_per_rollout: int | None = 5
+    """a rollout ends once this many episodes have finished, counted over all environments"""
+    steps_per_rollout: int | None = None
+    """or: a rollout is this many steps of every environment (set episodes_per_rollout=None)"""
+    updates_per_rollout: int = 1
+    """PPO updates on each rollout's batch; the evaluation protocol runs after each"""
+    ppo_epochs: int = 5
+    """passes over the batch in one PPO update"""
+    minibatch_size: int = 128
+    """transitions per gradient step (the last minibatch of an epoch may be smaller)"""
+
+    def __post_init__(self):
+        def check(name, ok, allowed):
+            if not ok:
+                value = getattr(self, name)
+                raise ValueError(f"PPOConfig.{name}={value!r} is invalid: must be {allowed}")
+
+        check("lr", self.lr > 0, "> 0")
+        check("gamma", 0 <= self.gamma <= 1, "in [0, 1]")
+        check("gae_lambda", 0 <= self.gae_lambda <= 1, "in [0, 1]")
+        check("clip", self.clip > 0, "> 0")
+        for name in ("value_coef", "entropy_coef", "aux_coef"):
+            check(name, getattr(self, name) >= 0, ">= 0")
+        check("max_grad_norm", self.max_grad_norm > 0, "> 0")
+        for name in ("n_envs", "n_rollouts", "updates_per_rollout", "ppo_epochs", "minibatch_size"):
+            check(name, _is_int(getattr(self, name)) and getattr(self, name) >= 1, "an int >= 1")
+        for name in ("episodes_per_rollout", "steps_per_rollout"):
+            v = getattr(self, name)
+            check(name, v is None or (_is_int(v) and v >= 1), "None or an int >= 1")
+        if (self.episodes_per_rollout is None) == (self.steps_per_rollout is None):
+            raise ValueError(
+                f"PPOConfig.episodes_per_rollout={self.episodes_per_rollout!r} with "
+                f"PPOConfig.steps_per_rollout={self.steps_per_rollout!r} is invalid: set exactly "
+                "one of them, the other to None"
+            )
+
+    @classmethod
+    def dissertation(cls, env_id: str, **overrides) -> PPOConfig:
+        """The low-data budget of section 4.2.1 as the dissertation's code ran it.
+
+        CartPole: one rollout of 10 episodes over 15 envs, then 100 one-epoch updates on it.
+        Acrobot and MountainCar: 20 rollouts of 5 episodes over 5 envs, one update after each.
+        """
+        if env_id.startswith("CartPole"):
+            budget = dict(n_envs=15, n_rollouts=1, episodes_per_rollout=10,
+                          updates_per_rollout=100, ppo_epochs=1)
+        else:
+            budget = dict(n_envs=5, n_rollouts=20, episodes_per_rollout=5,
+                          updates_per_rollout=1, ppo_epochs=5)
+        return cls(**{**budget, **overrides})
+
+
+# ---------------------------------------------------------------------------------- rollouts
+
+
+@dataclass
+class Rollout:
+    """One rollout; every tensor is (T, N, ...): step t of environment n."""
+
+    obs: Tensor  # (T, N, *obs_shape)
+    actions: Tensor  # (T, N, *action_shape)
+    logprobs: Tensor  # (T, N) log pi_old(a | s)
+    rewards: Tensor  # (T, N)
+    values: Tensor  # (T, N) V(s)
+    next_obs: Tensor  # (T, N, *obs_shape) the true s' (the final observation at an episode's end)
+    next_values: Tensor  # (T, N) V(s'), to bootstrap truncated steps and the rollout's end
+    terminated: Tensor  # (T, N) bool: s' is terminal, V(s') = 0
+    truncated: Tensor  # (T, N) bool: the episode was cut (time limit), s' is not terminal
+
+    def __len__(self):
+        return self.rewards.shape[0]
+
+    def flat(self) -> dict[str, Tensor]:
+        """Every field with (T, N) merged into one batch dimension T * N."""
+        return {f.name: getattr(self, f.name).flatten(0, 1) for f in dataclasses.fields(self)}
+
+
+@dataclass
+class EpisodeLog:
+    """Returns of finished training episodes; the running sums carry over between rollouts."""
+
+    n_envs: int
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    end_steps: list[int] = field(default_factory=list)  # env steps (all envs) at each episode's end
+    steps: int = 0
+
+    def __post_init__(self):
+        self._return = np.zeros(self.n_envs)
+        self._length = np.zeros(self.n_envs, dtype=np.int64)
+
+    def record(self, rewards: np.ndarray, done: np.ndarray) -> int:
+        """Add one vector step; return how many episodes it finished."""
+        self._return += rewards
+        self._length += 1
+        self.steps += self.n_envs
+        for i in np.flatnonzero(done):
+            self.returns.append(float(self._return[i]))
+            self.lengths.append(int(self._length[i]))
+            self.end_steps.append(self.steps)
+        self._return[done], self._length[done] = 0.0, 0
+        return int(done.sum())
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None):
+    """Run the block with ``n`` torch intra-op threads (None: unchanged), then restore.
+
+    Small networks on small batches are much faster on one thread: with two, every tiny op pays
+    for an OpenMP fork-join, which on a loaded 2-core machine made PPO on CartPole 20x slower.
+    """
+    before = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+@contextlib.contextmanager
+def _restore(agent: nn.Module, training: bool):
+    try:
+        yield
+    finally:
+        agent.train(training)
+
+
+def _device(agent: nn.Module) -> torch.device:
+    return next(agent.parameters()).device
+
+
+def _action_dtype(space) -> torch.dtype:
+    return torch.long if np.issubdtype(space.dtype, np.integer) else torch.float32
+
+
+@torch.no_grad()
+def collect_rollout(agent, envs, obs, log: EpisodeLog, *, steps=None, episodes=None):
+    """Run the current policy on ``envs`` for ``steps`` steps, or until ``episodes`` episodes end.
+
+    ``envs`` must autoreset in SAME_STEP mode (``make_vector_env``'s default): the step that ends
+    an episode returns the next episode's first observation and puts the last one in
+    ``infos["final_obs"]``, which is stored as that step's ``next_obs``. Episodes still running
+    when the rollout ends stay in the batch, bootstrapped from V(next_obs). Returns the rollout
+    and the observation to continue from.
+    """
+    if (steps is None) == (episodes is None):
+        raise ValueError(f"steps={steps!r}, episodes={episodes!r}: give exactly one of them")
+    if envs.metadata.get("autoreset_mode") != AutoresetMode.SAME_STEP:
+        raise ValueError(f"envs autoreset in {envs.metadata.get('autoreset_mode')}: need SAME_STEP")
+    n, device = envs.num_envs, _device(agent)
+    if steps is None:  # every copy ends an episode at least every `limit` steps
+        limit = max_episode_steps(envs)
+        if limit is None:
+            raise ValueError("an episode budget needs environments with a time limit")
+        steps = limit * math.ceil(episodes / n)
+    obs_shape, act_space = envs.single_observation_space.shape, envs.single_action_space
+
+    def zeros(*shape, dtype=torch.float32):  # (T, N, *shape)
+        return torch.zeros((steps, n, *shape), dtype=dtype, device=device)
+
+    b = Rollout(
+        obs=zeros(*obs_shape), actions=zeros(*act_space.shape, dtype=_action_dtype(act_space)),
+        logprobs=zeros(), rewards=zeros(), values=zeros(), next_obs=zeros(*obs_shape),
+        next_values=zeros(), terminated=zeros(dtype=torch.bool), truncated=zeros(dtype=torch.bool),
+    )
+    finished = 0
+    for t in range(steps):
+        b.obs[t] = torch.as_tensor(obs, device=device)
+        dist, value = agent.policy_and_value(b.obs[t])
+        if value.shape != (n,):
+            shape = tuple(value.shape)
+            raise ValueError(f"policy_and_value gave values of shape {shape}: need ({n},)")
+        action = dist.sample()
+        b.actions[t], b.logprobs[t], b.values[t] = action, dist.log_prob(action), value
+        obs, reward, terminated, truncated, infos = envs.step(action.cpu().numpy())
+        done = terminated | truncated
+        next_obs = obs.copy()
+        if done.any():
+            next_obs[done] = np.stack(infos["final_obs"][done])
+        b.next_obs[t] = torch.as_tensor(next_obs, device=device)
+        b.rewards[t] = torch.as_tensor(reward, device=device)
+        b.terminated[t] = torch.as_tensor(terminated, device=device)
+        b.truncated[t] = torch.as_tensor(truncated, device=device)
+        finished += log.record(reward, done)
+        if episodes is not None and finished >= episodes:
+            b = Rollout(*(getattr(b, f.name)[: t + 1] for f in dataclasses.fields(b)))
+            break
+    # V(s') is the next step's V(s) within an episode; at an episode's end (the final observation)
+    # and at the rollout's last step it needs one more (batched) evaluation.
+    b.next_values[:-1] = b.values[1:]
+    fresh = b.terminated | b.truncated
+    fresh[-1] = True
+    b.next_values[fresh] = agent.policy_and_value(b.next_obs[fresh])[1]
+    return b, obs
+
+
+# ---------------------------------------------------------------------------------- GAE
+
+
+def compute_gae(rewards, values, next_values, terminated, truncated, gamma, lam):
+    """Generalised advantage estimation (equations A.1.4-A.1.5); all inputs (T, N) or (T,).
+
+    delta_t = r_t + gamma V(s'_t) [not terminated_t] - V(s_t)
+    A_t     = delta_t + gamma lam [not (terminated_t or truncated_t)] A_{t+1},   A_T = 0
+
+    A terminated step does not bootstrap; a truncated one bootstraps from V(final obs) but stops the
+    recursion (the next step belongs to another episode); the rollout's last step bootstraps from
+    V(next obs). Returns (advantages, returns = advantages + values).
+    """
+    not_terminal = 1.0 - terminated.float()
+    not_done = 1.0 - (terminated | truncated).float()
+    deltas = rewards + gamma * next_values * not_terminal - values
+    advantages = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    for t in reversed(range(len(rewards))):
+        last = deltas[t] + gamma * lam * not_done[t] * last
+        advantages[t] = last
+    return advantages, advantages + values
+
+
+def make_batch(rollout: Rollout, config: PPOConfig) -> dict[str, Tensor]:
+    """The flat (T * N) training batch of a rollout, with advantages and returns."""
+    advantages, returns = compute_gae(
+        rollout.rewards, rollout.values, rollout.next_values, rollout.terminated,
+        rollout.truncated, config.gamma, config.gae_lambda,
+    )
+    batch = rollout.flat()
+    batch["advantages"], batch["returns"] = advantages.flatten(), returns.flatten()
+    return batch
+
+
+# ---------------------------------------------------------------------------------- the update
+
+
+def ppo_loss(logprobs, old_logprobs, advantages, values, returns, entropy, *,
+             clip=0.2, value_coef=0.5, entropy_coef=0.01):
+    """The PPO objective L^{CLIP+VF+S} (equation A.1.1) as a loss to minimise; inputs (B,).
+
+    Returns the total ``-L^CLIP + c_vf L^VF - c_s S`` and its parts (detached): ``policy``
+    (= -L^CLIP), ``value`` (mean squared error, A.1.6), ``entropy``, ``clip_fraction`` and
+    ``approx_kl``.
+    """
+    log_ratio = logprobs - old_logprobs
+    ratio = log_ratio.exp()
+    surrogate = torch.min(ratio * advantages, ratio.clamp(1 - clip, 1 + clip) * advantages)
+    policy_loss = -surrogate.mean()
+    value_loss = (values - returns).pow(2).mean()
+    entropy = entropy.mean()
+    total = policy_loss + value_coef * value_loss - entropy_coef * entropy
+    with torch.no_grad():
+        parts = {
+            "policy": policy_loss.item(),
+            "value": value_loss.item(),
+            "entropy": entropy.item(),
+            "clip_fraction": ((ratio - 1).abs() > clip).float().mean().item(),
+            "approx_kl": ((ratio - 1) - log_ratio).mean().item(),  # k3 of J. Schulman's note
+        }
+    return total, parts
+
+
+def ppo_update(agent, optimizer, batch, config: PPOConfig, *, generator=None) -> dict[str, float]:
+    """One PPO update: ``ppo_epochs`` shuffled passes over ``batch`` in minibatches.
+
+    Adds ``aux_coef * agent.auxiliary_loss(obs, actions, next_obs)`` when the agent has one.
+    Returns the loss parts averaged over the minibatches.
+    """
+    advantages = batch["advantages"]
+    if config.norm_adv and len(advantages) > 1:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    auxiliary_loss = getattr(agent, "auxiliary_loss", None)
+    n, totals, count = len(advantages), {}, 0
+    for _ in range(config.ppo_epochs):
+        order = torch.randperm(n, generator=generator).to(advantages.device)
+        for start in range(0, n, config.minibatch_size):
+            i = order[start : start + config.minibatch_size]
+            dist, values = agent.policy_and_value(batch["obs"][i])
+            loss, parts = ppo_loss(
+                dist.log_prob(batch["actions"][i]), batch["logprobs"][i], advantages[i], values,
+                batch["returns"][i], dist.entropy(), clip=config.clip,
+                value_coef=config.value_coef, entropy_coef=config.entropy_coef,
+            )
+            aux = None if auxiliary_loss is None else auxiliary_loss(
+                batch["obs"][i], batch["actions"][i], batch["next_obs"][i])
+            if aux is not None:
+                loss = loss + config.aux_coef * aux
+                parts["auxiliary"] = aux.item()
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
+            optimizer.step()
+            for k, v in parts.items():
+                totals[k] = totals.get(k, 0.0) + v
+            count += 1
+    return {k: v / count for k, v in totals.items()}
+
+
+# ---------------------------------------------------------------------------------- seeds
+
+
+SEED_BLOCK = 1_000_000
+"""Run ``seed`` resets its environments with seeds from three disjoint blocks: training
+``3 s B + i``, per-update evaluation ``(3 s + 1) B + j``, final test ``(3 s + 2) B + j``."""
+
+
+def run_seeds(seed: int) -> tuple[int, int, int]:
+    """The base reset seeds (training, per-update evaluation, final test) of run ``seed``."""
+    if not _is_int(seed) or seed < 0:
+        raise ValueError(f"seed={seed!r} is invalid: must be an int >= 0")
+    base = 3 * seed * SEED_BLOCK
+    return base, base + SEED_BLOCK, base + 2 * SEED_BLOCK
+
+
+# ---------------------------------------------------------------------------------- evaluation
+
+
+@torch.no_grad()
+def evaluate_episodes(agent, env_id, n_episodes=100, *, seed, greedy=True, env_kwargs=None,
+                      batched_env=None, threads=1) -> np.ndarray:
+    """The returns of ``n_episodes`` test episodes, one per copy of the environment.
+
+    All copies run together so the policy sees one batch per step (only the unfinished copies);
+    each copy stops after its first episode. ``greedy`` acts with the distribution's mode, else it
+    samples (from a torch RNG seeded with ``seed``, leaving the global one untouched).
+    ``batched_env``: use a batched numpy implementation (``make_vector_env``'s
+    "vector_entry_point": CartPole, Acrobot, MountainCar); default: where one exists.
+    ``threads``: torch threads meanwhile (see ``torch_threads``).
+    """
+    if not _is_int(n_episodes) or not 1 <= n_episodes < SEED_BLOCK:
+        raise ValueError(f"n_episodes={n_episodes!r} is invalid: must be an int in "
+                         f"[1, {SEED_BLOCK})")
+    env_kwargs = env_kwargs or {}
+    device, was_training = _device(agent), agent.training
+    if batched_env is None:
+        batched_env = has_vector_entry_point(env_id)
+
+    def act(obs):
+        dist, _ = agent.policy_and_value(torch.as_tensor(obs, dtype=torch.float32, device=device))
+        return (dist.mode if greedy else dist.sample()).cpu().numpy()
+
+    returns = np.zeros(n_episodes)
+    agent.eval()
+    with torch.random.fork_rng(devices=[]), torch_threads(threads), _restore(agent, was_training):
+        torch.manual_seed(seed)
+        if batched_env:  # NEXT_STEP autoreset, harmless: a copy's outputs after its end are ignored
+            envs = make_vector_env(env_id, n_episodes, vectorization_mode="vector_entry_point",
+                                   autoreset_mode=None, **env_kwargs)
+            obs, _ = envs.reset(seed=seed)
+            running = np.ones(n_episodes, dtype=bool)
+            while running.any():
+                actions = np.zeros(envs.action_space.shape, envs.action_space.dtype)
+                actions[running] = act(obs[running])
+                obs, reward, terminated, truncated, _ = envs.step(actions)
+                returns[running] += reward[running]
+                running &= ~(terminated | truncated)
+            envs.close()
+        else:  # a list of plain environments: finished ones are not stepped at all
+            envs = [make_env(env_id, **env_kwargs) for _ in range(n_episodes)]
+            obs = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)])
+            running = list(range(n_episodes))
+            while running:
+                still = []
+                for i, action in zip(running, act(obs[running])):
+                    obs[i], reward, terminated, truncated, _ = envs[i].step(action)
+                    returns[i] += reward
+                    if not (terminated or truncated):
+                        still.append(i)
+                running = still
+    return returns
+
+
+def evaluate(agent, env_id, n_episodes=100, *, seed, greedy=True, env_kwargs=None,
+             threads=1) -> float:
+    """Mean episodic reward over ``n_episodes`` test episodes (section 3.5.2)."""
+    return float(evaluate_episodes(agent, env_id, n_episodes, seed=seed, greedy=greedy,
+                                   env_kwargs=env_kwargs, threads=threads).mean())
+
+
+# ---------------------------------------------------------------------------------- training
+
+
+@dataclass
+class TrainResult:
+    """What one training run measured; plain Python values, ready for JSON (``to_dict``)."""
+
+    episode_returns: list[float]
+    """return of each finished training episode, in the order they finished"""
+    episode_lengths: list[int]
+    """length of each finished training episode"""
+    episode_end_steps: list[int]
+    """training env steps (all envs together) taken when each episode finished"""
+    eval_means: list[float]
+    """mean test return after each PPO update (empty unless eval_every_update)"""
+    eval_steps: list[int]
+    """training env steps taken at each of those evaluations"""
+    final: float
+    """mean return of the final policy on fresh test episodes"""
+    losses: list[dict[str, float]]
+    """loss parts of each PPO update"""
+    total_steps: int
+    """training env steps (all envs together)"""
+    wall_time_s: float
+    """seconds the whole run took"""
+    eval_time_s: float
+    """of which in evaluation"""
+
+    @property
+    def best(self) -> float | None:
+        """The dissertation's "best during training": the largest per-update evaluation mean."""
+        return max(self.eval_means) if self.eval_means else None
+
+    def to_dict(self) -> dict:
+        return {**dataclasses.asdict(self), "best": self.best}
+
+
+def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, eval_episodes=100,
+          progress=True, env_kwargs=None, threads=1) -> TrainResult:
+    """Train ``agent`` with PPO on ``env_id`` within ``config``'s budget.
+
+    Seeds torch (initialise the agent after ``torch.manual_seed`` yourself for identical weights),
+    the environments and the minibatch order from ``seed``: one seed, one result.
+    ``threads``: torch threads meanwhile (see ``torch_threads``; None leaves torch's setting).
+    """
+    start = time.perf_counter()
+    train_seed, eval_seed, test_seed = run_seeds(seed)
+    torch.manual_seed(seed)
+    generator = torch.Generator().manual_seed(seed)
+    env_kwargs = env_kwargs or {}
+    envs = make_vector_env(env_id, config.n_envs, **env_kwargs)  # SAME_STEP autoreset
+    obs, _ = envs.reset(seed=train_seed)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=config.lr)
+    log, losses, eval_means, eval_steps, eval_time = EpisodeLog(config.n_envs), [], [], [], 0.0
+    on_rollout = getattr(agent, "on_rollout", None)
+    n_updates = config.n_rollouts * config.updates_per_rollout
+    bar = tqdm(total=n_updates, desc=f"PPO {env_id} seed {seed}", disable=not progress)
+    with torch_threads(threads):
+        for _ in range(config.n_rollouts):
+            rollout, obs = collect_rollout(agent, envs, obs, log, steps=config.steps_per_rollout,
+                                           episodes=config.episodes_per_rollout)
+            batch = make_batch(rollout, config)
+            if on_rollout is not None:
+                on_rollout(batch["obs"], batch["actions"], batch["next_obs"])
+            for _ in range(config.updates_per_rollout):
+                if config.lr_decay:
+                    optimizer.param_groups[0]["lr"] = config.lr * (1 - len(losses) / n_updates)
+                losses.append(ppo_update(agent, optimizer, batch, config, generator=generator))
+                if eval_every_update:
+                    t = time.perf_counter()
+                    eval_means.append(evaluate(agent, env_id, eval_episodes, seed=eval_seed,
+                                               env_kwargs=env_kwargs, threads=None))
+                    eval_steps.append(log.steps)
+                    eval_time += time.perf_counter() - t
+                recent = np.mean(log.returns[-10:]) if log.returns else float("nan")
+                bar.set_postfix(train=f"{recent:.1f}",
+                                eval=f"{eval_means[-1]:.1f}" if eval_means else "-")
+                bar.update()
+        bar.close()
+        envs.close()
+        t = time.perf_counter()
+        final = evaluate(agent, env_id, eval_episodes, seed=test_seed, env_kwargs=env_kwargs,
+                         threads=None)
+        eval_time += time.perf_counter() - t
+    return TrainResult(
+        episode_returns=log.returns, episode_lengths=log.lengths, episode_end_steps=log.end_steps,
+        eval_means=eval_means, eval_steps=eval_steps, final=final, losses=losses,
+        total_steps=log.steps, wall_time_s=time.perf_counter() - start, eval_time_s=eval_time,
+    )

@@ -1,0 +1,121 @@
+"""Table 4.2.1: PPO, XLVIN-R and XLVIN-B on CartPole, Acrobot and MountainCar (section 4.2.1).
+
+One run trains one agent on one environment with one seed under the dissertation's low-data
+budget (:meth:`cnaplib.ppo.PPOConfig.dissertation`), evaluating on 100 test episodes after every
+PPO update, and records two numbers per seed:
+
+* ``best-during-training``: the largest of those evaluation means, as the dissertation's code
+  reported it (a selection on the test episodes);
+* ``final``: the final policy on 100 fresh test episodes, chosen without looking at them.
+
+The experiment ``ppo-reference`` runs Stable-Baselines3's PPO at the same budgets, to check our
+baseline against a well-known implementation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from .envs import DISSERTATION_ENV_KWARGS, make_env
+from .experiments import EXPERIMENTS, Experiment, RunSpec
+
+AGENT_NAMES = ("ppo", "xlvin-r", "xlvin-b")
+"""the rows of Table 4.2.1"""
+
+COLUMNS = {
+    "CartPole-v1": ("CartPole-v1", DISSERTATION_ENV_KWARGS["CartPole-v1"]),
+    "Acrobot-v1": ("Acrobot-v1", {}),
+    "MountainCar-v0": ("MountainCar-v0", {}),
+    "CartPole-v1-500": ("CartPole-v1", {}),
+}
+"""column -> (environment id, make kwargs). 'CartPole-v1' has the 200-step limit the dissertation
+used (appendix A.4.1); 'CartPole-v1-500' is gymnasium's standard 500-step CartPole-v1."""
+
+SEEDS = {"quick": (0,), "full": (0, 1, 2, 3, 4)}
+"""section 4.2.1: 5 seeds; the quick budget runs one"""
+EVAL_EPISODES = {"quick": 20, "full": 100}
+"""test episodes per evaluation; section 4.2.1: 100"""
+DEPTH = 1
+"""executor steps (tree depth); the CNAP tables find one step best (section 4.3.3)"""
+
+
+def _budget_overrides(budget: str, column: str) -> dict:
+    """The quick budget keeps the protocol's shape but cuts CartPole's 100 updates to 20."""
+    if budget == "quick" and column.startswith("CartPole"):
+        return {"updates_per_rollout": 20}
+    return {}
+
+
+def _runs(budget: str) -> list[RunSpec]:
+    from .ppo import PPOConfig
+    from .weights import pretrained_info
+
+    runs = []
+    for agent in AGENT_NAMES:
+        executor = {"ppo": None, "xlvin-r": "erdos-renyi-20x8", "xlvin-b": "binary-tree"}[agent]
+        sha256 = pretrained_info(executor)["sha256"] if executor else None
+        for column, (env_id, env_kwargs) in COLUMNS.items():
+            config = PPOConfig.dissertation(env_id, **_budget_overrides(budget, column))
+            for seed in SEEDS[budget]:
+                params = {
+                    "agent": agent,
+                    "column": column,
+                    "env_id": env_id,
+                    "env_kwargs": env_kwargs,
+                    "seed": seed,
+                    "depth": DEPTH,
+                    "eval_episodes": EVAL_EPISODES[budget],
+                    "ppo": dataclasses.asdict(config),
+                    "executor": executor,
+                    "executor_sha256": sha256,
+                }
+                runs.append(RunSpec("table-4.2.1", f"{agent}-{column}-seed{seed}", params))
+    return runs
+
+
+def _spaces(env_id: str, env_kwargs: dict) -> tuple[int, int]:
+    env = make_env(env_id, **env_kwargs)
+    try:
+        return int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+    finally:
+        env.close()
+
+
+def _execute(run: RunSpec) -> dict:
+    from .agents import make_agent
+    from .ppo import PPOConfig, train
+
+    p = run.params
+    obs_dim, n_actions = _spaces(p["env_id"], p["env_kwargs"])
+    torch.manual_seed(p["seed"])
+    agent = make_agent(p["agent"], obs_dim, n_actions, depth=p["depth"], seed=p["seed"])
+    result = train(
+        agent,
+        p["env_id"],
+        PPOConfig(**p["ppo"]),
+        seed=p["seed"],
+        eval_every_update=True,
+        eval_episodes=p["eval_episodes"],
+        progress=False,
+        env_kwargs=p["env_kwargs"],
+    )
+    record = result.to_dict()
+    record.pop("losses")  # per-update loss parts: large, and not part of any table
+    return {
+        "train": record,
+        "best-during-training": result.best,
+        "final": result.final,
+        "n_parameters": sum(q.numel() for q in agent.parameters() if q.requires_grad),
+    }
+
+
+EXPERIMENTS["table-4.2.1"] = Experiment(
+    "table-4.2.1",
+    ("table-4.2.1",),
+    _runs,
+    _execute,
+    "PPO, XLVIN-R and XLVIN-B under the dissertation's low-data budget, both protocols",
+)
