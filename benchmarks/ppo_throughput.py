@@ -5,9 +5,14 @@ depth 1 and 2, and Stable-Baselines3's PPO, all at equal settings (no evaluation
 """
 
 import argparse
+import platform
 import time
 
 import torch
+
+from cnaplib import __version__
+from cnaplib.experiments import RESULTS_DIR
+from cnaplib.io import atomic_write_json
 
 from cnaplib.agents import make_agent
 from cnaplib.ppo import PPOConfig, torch_threads, train
@@ -18,6 +23,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rollouts", type=int, default=10, help="rollouts of 8 envs x 128 steps")
     parser.add_argument("--repeats", type=int, default=2, help="each timing is the best of this many runs")
+    parser.add_argument("--out", default=str(RESULTS_DIR / "benchmarks" / "ppo-throughput.json"),
+                        help="where the measured rates are written (the book reads them)")
     args = parser.parse_args()
     config = PPOConfig(n_envs=8, n_rollouts=args.rollouts, episodes_per_rollout=None, steps_per_rollout=128,
                        updates_per_rollout=1, ppo_epochs=4, minibatch_size=128)
@@ -53,6 +60,17 @@ def main():
     print(f"  ours / Stable-Baselines3:      {ppo / ref:5.2f}x the steps per second")
     for depth in (1, 2):
         print(f"  XLVIN-R depth {depth} cost per step: {ppo / rates[f'XLVIN-R depth {depth}']:5.2f}x our PPO's")
+    atomic_write_json(args.out, {
+        "command": "python benchmarks/ppo_throughput.py",
+        "settings": {"env": "CartPole-v1", "n_envs": config.n_envs, "steps_per_rollout": config.steps_per_rollout,
+                     "n_rollouts": config.n_rollouts, "ppo_epochs": config.ppo_epochs,
+                     "minibatch_size": config.minibatch_size, "torch_threads": 1, "repeats": args.repeats},
+        "env_steps_per_second": rates,
+        "library_version": __version__,
+        "torch_version": torch.__version__,
+        "platform": platform.platform(),
+    })
+    print(f"written to {args.out}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ parts:
     chapters:
       - file: notebooks/01_value_iteration
       - file: notebooks/02_gnn_executor
+      - file: notebooks/03_xlvin
   - caption: Back matter
     chapters:
       - file: book/references

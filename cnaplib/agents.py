@@ -30,6 +30,7 @@ from torch import nn
 from torch.distributions import Categorical
 
 from .executor import MessagePassing, ValueIterationExecutor
+from .threads import torch_threads
 
 EMBEDDING_DIM = 50
 """k, the size of a state embedding (appendix A.5.2)"""
@@ -312,8 +313,11 @@ def _check_positive_int(name: str, value) -> int:
 
 @contextmanager
 def _seeded(seed: int, stream: int):
-    """Torch's global generator seeded from (seed, stream) inside, left as it was outside."""
-    with torch.random.fork_rng(devices=[]):
+    """Torch's global generator seeded from (seed, stream) inside, left as it was outside.
+
+    One thread inside, so the initial weights do not depend on the caller's thread count.
+    """
+    with torch.random.fork_rng(devices=[]), torch_threads(1):
         torch.manual_seed(int(np.random.SeedSequence([seed, stream]).generate_state(1)[0]))
         yield
 

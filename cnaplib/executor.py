@@ -20,6 +20,7 @@ from torch import nn
 from tqdm import tqdm  # text bars; tqdm.auto warns where ipywidgets is absent
 
 from .mdp import TabularMDP, bellman_q, stack_mdps, value_iteration_batch
+from .threads import torch_threads
 
 AGGREGATIONS = ("sum", "max")
 TIE_TOLERANCE = 1e-9
@@ -238,12 +239,8 @@ def train_executor(
     the true ``V_t`` (teacher forcing), averaged over states and steps.
     """
     config = config or ExecutorConfig()
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # the network is tiny: extra threads only add overhead
-    try:
+    with torch_threads(1):  # a tiny network: one thread is faster, and the run reproducible
         return _train(mdps, config, seed, progress)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _train(mdps, config, seed, progress):

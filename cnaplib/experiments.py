@@ -13,7 +13,6 @@ selects one for notebooks and the command line alike; ``quick`` is the default.
 
 from __future__ import annotations
 
-import contextlib
 import datetime
 import hashlib
 import json
@@ -32,6 +31,7 @@ from tqdm import tqdm  # text bars; tqdm.auto warns where ipywidgets is absent
 import cnaplib
 
 from .io import atomic_write_json, read_json
+from .threads import torch_threads
 from .mdp import GRAPH_FAMILIES, greedy_policy, random_mdps, stack_mdps, value_iteration_batch
 
 BUDGETS = ("quick", "full")
@@ -311,7 +311,6 @@ def _load_executor(name: str):
     return load_pretrained(name), recorded
 
 
-@contextlib.contextmanager
 def _threads_for(size: int):
     """One torch thread for small batches, torch's default for large ones.
 
@@ -319,13 +318,7 @@ def _threads_for(size: int):
     for one (the threads wait on each other over tiny tensors); at 100x20 two threads take
     about 60% of one thread's time. ``size`` is graphs x states x actions.
     """
-    threads = torch.get_num_threads()
-    if size < 50_000:
-        torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
+    return torch_threads(1 if size < 50_000 else None)
 
 
 def _table_4_1_execute(run: RunSpec) -> dict:

@@ -27,6 +27,7 @@ from gymnasium.vector import AutoresetMode
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from cnaplib.threads import torch_threads  # noqa: F401  (also cnaplib.ppo.torch_threads)
 from cnaplib.envs import has_vector_entry_point, make_env, make_vector_env, max_episode_steps
 
 # ---------------------------------------------------------------------------------- configuration
@@ -166,22 +167,6 @@ class EpisodeLog:
             self.end_steps.append(self.steps)
         self._return[done], self._length[done] = 0.0, 0
         return int(done.sum())
-
-
-@contextlib.contextmanager
-def torch_threads(n: int | None):
-    """Run the block with ``n`` torch intra-op threads (None: unchanged), then restore.
-
-    Small networks on small batches are much faster on one thread: with two, every tiny op pays
-    for an OpenMP fork-join, which on a loaded 2-core machine made PPO on CartPole 20x slower.
-    """
-    before = torch.get_num_threads()
-    if n is not None:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 @contextlib.contextmanager

@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from .experiments import EXPERIMENTS, Experiment, RunSpec
-from .xlvin_experiments import COLUMNS, EVAL_EPISODES, SEEDS, _spaces
+from .xlvin_experiments import COLUMNS, EVAL_EPISODES, SEEDS, _spaces, budget_overrides
 
 IMPLEMENTATIONS = ("cnaplib", "stable-baselines3")
 """the rows of the comparison"""
@@ -37,9 +37,7 @@ def reference_config(column: str, budget: str = "full"):
 
     env_id = COLUMNS[column][0]
     overrides = {"episodes_per_rollout": None, "steps_per_rollout": STEPS_PER_ROLLOUT[column]}
-    if budget == "quick" and column.startswith("CartPole"):
-        overrides["updates_per_rollout"] = 20
-    return PPOConfig.dissertation(env_id, **overrides)
+    return PPOConfig.dissertation(env_id, **overrides, **budget_overrides(budget, column))
 
 
 class SB3Agent(nn.Module):

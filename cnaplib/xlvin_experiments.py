@@ -42,7 +42,7 @@ DEPTH = 1
 """executor steps (tree depth); the CNAP tables find one step best (section 4.3.3)"""
 
 
-def _budget_overrides(budget: str, column: str) -> dict:
+def budget_overrides(budget: str, column: str) -> dict:
     """The quick budget keeps the protocol's shape but cuts CartPole's 100 updates to 20."""
     if budget == "quick" and column.startswith("CartPole"):
         return {"updates_per_rollout": 20}
@@ -50,15 +50,16 @@ def _budget_overrides(budget: str, column: str) -> dict:
 
 
 def _runs(budget: str) -> list[RunSpec]:
+    from .agents import AGENTS
     from .ppo import PPOConfig
     from .weights import pretrained_info
 
     runs = []
     for agent in AGENT_NAMES:
-        executor = {"ppo": None, "xlvin-r": "erdos-renyi-20x8", "xlvin-b": "binary-tree"}[agent]
+        executor = AGENTS[agent]  # the pretrained executor's name, None for the baseline
         sha256 = pretrained_info(executor)["sha256"] if executor else None
         for column, (env_id, env_kwargs) in COLUMNS.items():
-            config = PPOConfig.dissertation(env_id, **_budget_overrides(budget, column))
+            config = PPOConfig.dissertation(env_id, **budget_overrides(budget, column))
             for seed in SEEDS[budget]:
                 params = {
                     "agent": agent,
