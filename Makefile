@@ -10,6 +10,8 @@ STAMP  := $(VENV)/.installed
 
 # One switch for the notebooks and the CLI alike; the book and the tests use the quick budget.
 export CNAP_BUDGET ?= quick
+# MuJoCo renders offscreen through EGL (Mesa), with no display.
+export MUJOCO_GL ?= egl
 # Quieter Jupyter: platformdirs paths (no deprecation notice), no debugger frozen-modules notice.
 export JUPYTER_PLATFORM_DIRS := 1
 export PYDEVD_DISABLE_FILE_VALIDATION := 1

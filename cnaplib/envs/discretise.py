@@ -1,0 +1,48 @@
+"""Continuous actions by binning (section 3.4.1.1, eq. 3.4.1-3.4.2, generalised).
+
+Each dimension of a bounded Box ``[low, high]`` is cut into N equal intervals; bin i stands for
+the centre of the i-th, ``low + (2i + 1) / (2N) * (high - low)``. One dimension becomes
+``Discrete(N)``, D dimensions ``MultiDiscrete([N] * D)``: the factorised joint policy of
+section 3.4.2.1 (:func:`cnaplib.distributions.factorised_categorical`) picks one bin per dimension.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+
+def bin_centres(low, high, n_bins: int) -> np.ndarray:
+    """The N bin centres of every dimension: (D, N), row d spanning ``[low[d], high[d]]``."""
+    low = np.asarray(low, dtype=np.float64).reshape(-1, 1)
+    high = np.asarray(high, dtype=np.float64).reshape(-1, 1)
+    i = np.arange(n_bins)
+    return low + (2 * i + 1) / (2 * n_bins) * (high - low)
+
+
+class DiscretiseActions(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
+    """A Box action space of D dimensions as ``Discrete(N)`` (D = 1) or ``MultiDiscrete([N] * D)``."""
+
+    def __init__(self, env: gym.Env, n_bins: int):
+        gym.utils.RecordConstructorArgs.__init__(self, n_bins=n_bins)  # lets gymnasium re-make the wrapped env
+        gym.ActionWrapper.__init__(self, env)
+        box = env.action_space
+        if not isinstance(box, spaces.Box):
+            raise ValueError(f"DiscretiseActions needs a Box action space, got {type(box).__name__}: {box}")
+        if isinstance(n_bins, bool) or not isinstance(n_bins, (int, np.integer)) or n_bins < 2:
+            raise ValueError(f"n_bins must be an integer >= 2, got {n_bins!r}")
+        if not (np.isfinite(box.low).all() and np.isfinite(box.high).all()):
+            raise ValueError(f"DiscretiseActions needs a bounded Box, got low={box.low}, high={box.high}")
+        self.n_bins = int(n_bins)
+        self.centres = bin_centres(box.low, box.high, self.n_bins)  # (D, N)
+        n_dims = self.centres.shape[0]
+        self.action_space = spaces.Discrete(self.n_bins) if n_dims == 1 else spaces.MultiDiscrete([self.n_bins] * n_dims)
+
+    def action(self, action):
+        """Bins (a scalar, or one per dimension) -> the continuous action at their centres."""
+        bins = np.asarray(action, dtype=np.int64).reshape(-1)
+        if bins.shape[0] != self.centres.shape[0] or (bins < 0).any() or (bins >= self.n_bins).any():
+            raise ValueError(f"action must be {self.centres.shape[0]} bin(s) in [0, {self.n_bins}), got {action!r}")
+        box = self.env.action_space
+        return self.centres[np.arange(len(bins)), bins].reshape(box.shape).astype(box.dtype)
