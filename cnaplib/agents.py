@@ -29,6 +29,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
+from .checks import check_positive_int
 from .executor import MessagePassing, ValueIterationExecutor
 from .threads import torch_threads
 
@@ -305,10 +306,6 @@ def _as_obs(obs) -> torch.Tensor:
     return torch.as_tensor(obs, dtype=torch.float32)
 
 
-def _check_positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 @contextmanager
@@ -327,8 +324,8 @@ class PPOBaseline(nn.Module):
 
     def __init__(self, obs_dim: int, n_actions: int, *, embedding_dim: int = EMBEDDING_DIM, hidden_dim: int = HIDDEN_DIM, seed: int = 0, _head_dim: int | None = None):
         super().__init__()
-        self.obs_dim = _check_positive_int("obs_dim", obs_dim)
-        self.n_actions = _check_positive_int("n_actions", n_actions)
+        self.obs_dim = check_positive_int("obs_dim", obs_dim)
+        self.n_actions = check_positive_int("n_actions", n_actions)
         self.seed = seed
         head_dim = embedding_dim if _head_dim is None else _head_dim
         with _seeded(seed, 0):
@@ -381,7 +378,7 @@ class XLVIN(PPOBaseline):
         super().__init__(obs_dim, n_actions, embedding_dim=embedding_dim, hidden_dim=hidden_dim, seed=seed, _head_dim=2 * embedding_dim)
         from .weights import load_pretrained  # cnaplib.weights needs only cnaplib.executor
 
-        self.depth = _check_positive_int("depth", depth)
+        self.depth = check_positive_int("depth", depth)
         if not hinge > 0:
             raise ValueError(f"hinge must be positive, got {hinge!r}")
         self.hinge = float(hinge)

@@ -14,6 +14,8 @@ from typing import Callable
 import networkx as nx
 import numpy as np
 
+from .checks import check_positive_int
+
 SeedLike = int | np.random.Generator | np.random.SeedSequence | None
 
 # --------------------------------------------------------------------------------------------
@@ -196,9 +198,6 @@ def _check_family(graph_type: str) -> None:
         raise ValueError(f"graph_type must be one of {list(GRAPH_FAMILIES)}, got {graph_type!r}")
 
 
-def _check_positive_int(name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
 
 
 STRUCTURES = ("shared", "per-action")
@@ -207,7 +206,7 @@ STRUCTURES = ("shared", "per-action")
 def _check_degree(degree, n_states):
     if degree is None:
         return max(1, n_states // 2)
-    _check_positive_int("degree", degree)
+    check_positive_int("degree", degree)
     return int(degree)
 
 
@@ -219,7 +218,7 @@ def make_graph(graph_type: str, n_states: int, *, degree: int | None = None, see
     defaults to ``n_states // 2``, as in the XLVIN executor code the dissertation builds on.
     """
     _check_family(graph_type)
-    _check_positive_int("n_states", n_states)
+    check_positive_int("n_states", n_states)
     degree = _check_degree(degree, n_states)
     g = GRAPH_FAMILIES[graph_type](int(n_states), degree, np.random.default_rng(seed))
     assert g.number_of_nodes() == n_states, (graph_type, n_states, g.number_of_nodes())
@@ -253,8 +252,8 @@ def random_mdp(
     self-loop of probability 1 for that action, so every row is a distribution.
     """
     _check_family(graph_type)
-    _check_positive_int("n_states", n_states)
-    _check_positive_int("n_actions", n_actions)
+    check_positive_int("n_states", n_states)
+    check_positive_int("n_actions", n_actions)
     if structure not in STRUCTURES:
         raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
     degree = _check_degree(degree, n_states)
@@ -273,7 +272,7 @@ def random_mdp(
 
 def _children(seed, n: int) -> list[np.random.SeedSequence]:
     """n independent child seeds of ``seed`` (an int, a list of ints, or a SeedSequence)."""
-    _check_positive_int("n_mdps", n)
+    check_positive_int("n_mdps", n)
     root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     return root.spawn(n)
 
@@ -307,7 +306,7 @@ def binary_tree_mdp(
     the same way every time runs off the edge; alternating stays on. ``step`` and ``drift`` are
     drawn per tree, so every seed gives a different tree and different values.
     """
-    _check_positive_int("depth", depth)
+    check_positive_int("depth", depth)
     if not threshold > 0:
         raise ValueError(f"threshold must be positive, got {threshold!r}")
     rng = np.random.default_rng(seed)
@@ -395,7 +394,7 @@ class BatchValueIterationResult:
 def _check_vi_args(eps, max_iters):
     if not (isinstance(eps, (int, float)) and eps > 0):
         raise ValueError(f"eps must be a positive number, got {eps!r}")
-    _check_positive_int("max_iters", max_iters)
+    check_positive_int("max_iters", max_iters)
 
 
 def value_iteration_batch(

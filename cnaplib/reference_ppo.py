@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from .experiments import EXPERIMENTS, Experiment, RunSpec
-from .xlvin_experiments import COLUMNS, EVAL_EPISODES, SEEDS, _spaces, budget_overrides
+from .xlvin_experiments import COLUMNS, EVAL_EPISODES, SEEDS, budget_overrides, env_spaces
 
 IMPLEMENTATIONS = ("cnaplib", "stable-baselines3")
 """the rows of the comparison"""
@@ -116,7 +116,7 @@ def _execute(run: RunSpec) -> dict:
     config = PPOConfig(**p["ppo"])
     start = time.perf_counter()
     if p["implementation"] == "cnaplib":
-        obs_dim, n_actions = _spaces(p["env_id"], p["env_kwargs"])
+        obs_dim, n_actions = env_spaces(p["env_id"], p["env_kwargs"])
         torch.manual_seed(p["seed"])
         agent = make_agent("ppo", obs_dim, n_actions, seed=p["seed"])
         result = train(agent, p["env_id"], config, seed=p["seed"], eval_episodes=p["eval_episodes"],

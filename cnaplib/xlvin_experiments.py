@@ -77,7 +77,8 @@ def _runs(budget: str) -> list[RunSpec]:
     return runs
 
 
-def _spaces(env_id: str, env_kwargs: dict) -> tuple[int, int]:
+def env_spaces(env_id: str, env_kwargs: dict) -> tuple[int, int]:
+    """(observation size, number of actions) of ``env_id`` made with ``env_kwargs``."""
     env = make_env(env_id, **env_kwargs)
     try:
         return int(np.prod(env.observation_space.shape)), int(env.action_space.n)
@@ -90,7 +91,7 @@ def _execute(run: RunSpec) -> dict:
     from .ppo import PPOConfig, train
 
     p = run.params
-    obs_dim, n_actions = _spaces(p["env_id"], p["env_kwargs"])
+    obs_dim, n_actions = env_spaces(p["env_id"], p["env_kwargs"])
     torch.manual_seed(p["seed"])
     agent = make_agent(p["agent"], obs_dim, n_actions, depth=p["depth"], seed=p["seed"])
     result = train(
