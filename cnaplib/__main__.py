@@ -32,11 +32,34 @@ def _budget(args) -> str:
         args.parser.error(str(e))
 
 
+def _shard(text: str, parser) -> tuple[int, int]:
+    """'K/N' -> (K, N) with 0 <= K < N, or a usage error."""
+    try:
+        k, n = (int(x) for x in text.split("/"))
+        if not 0 <= k < n:
+            raise ValueError
+    except ValueError:
+        parser.error(f"--shard must be K/N with 0 <= K < N, e.g. 0/2, got {text!r}")
+    return k, n
+
+
 def _reproduce(args) -> int:
-    from .experiments import reproduce
+    from fnmatch import fnmatchcase
+
+    from .experiments import reproduce, runs_of
 
     budget = _budget(args)
-    summary = reproduce(args.name, budget, args.results_dir, progress=not args.quiet)
+    run_ids = None
+    if args.runs is not None or args.shard is not None:
+        run_ids = [r.run_id for r in runs_of(args.name, budget)]
+        if args.runs is not None:
+            run_ids = [r for r in run_ids if fnmatchcase(r, args.runs)]
+            if not run_ids:
+                args.parser.error(f"--runs {args.runs!r} matches no run of {args.name} ({budget})")
+        if args.shard is not None:
+            k, n = _shard(args.shard, args.parser)
+            run_ids = run_ids[k::n]
+    summary = reproduce(args.name, budget, args.results_dir, progress=not args.quiet, run_ids=run_ids)
     print(
         f"{args.name} ({budget}): executed {len(summary.executed)} runs, skipped {len(summary.skipped)} "
         f"already done, in {summary.seconds:.1f}s; results in {summary.directory}"
@@ -73,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("name", choices=list(EXPERIMENTS), help="which experiment")
     p.add_argument("--budget", choices=BUDGETS, default=None, help="default: $CNAP_BUDGET, else quick")
     p.add_argument("--results-dir", default=str(RESULTS_DIR), help="root of the results store (default: %(default)s)")
+    p.add_argument("--runs", default=None, metavar="GLOB", help="only the runs whose id matches GLOB, e.g. '*depth1*'")
+    p.add_argument("--shard", default=None, metavar="K/N", help="only every N-th run from the K-th (0-based): run N processes side by side")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_reproduce, parser=p)
 

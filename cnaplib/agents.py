@@ -27,9 +27,10 @@ from typing import Sequence
 import numpy as np
 import torch
 from torch import nn
-from torch.distributions import Categorical
+from torch.distributions import Distribution
 
 from .checks import check_positive_int
+from .distributions import factorised_categorical
 from .executor import MessagePassing, ValueIterationExecutor
 from .threads import torch_threads
 
@@ -38,6 +39,8 @@ EMBEDDING_DIM = 50
 HIDDEN_DIM = 64
 """hidden width of the Encoder and Transition MLPs (appendix A.5.2)"""
 GRAPHS = ("per-action", "joint")
+MAX_TREE_WIDTH = 4096
+"""the most joint actions XLVIN expands at every node by default (beyond: pass a subset)"""
 AGENTS = {"ppo": None, "xlvin-r": "erdos-renyi-20x8", "xlvin-b": "binary-tree"}
 """agent name -> the pretrained executor it plans with (section 4.2)"""
 
@@ -56,6 +59,25 @@ def check_nvec(nvec) -> tuple[int, ...]:
     if not out or any(n < 1 for n in out) or any(n != float(m) for n, m in zip(out, nvec)):
         raise ValueError(f"nvec must be a non-empty sequence of positive integers, got {nvec!r}")
     return out
+
+
+def action_nvec(n_actions) -> tuple[int, ...]:
+    """The ``nvec`` of an action space given as an int (Discrete), a sequence of bin counts
+    (MultiDiscrete) or a gymnasium Discrete/MultiDiscrete space; ValueError otherwise."""
+    from gymnasium import spaces
+
+    if isinstance(n_actions, spaces.Discrete):
+        return (int(n_actions.n),)
+    if isinstance(n_actions, spaces.MultiDiscrete):
+        return check_nvec(n_actions.nvec.reshape(-1))
+    if isinstance(n_actions, spaces.Space):
+        raise ValueError(f"n_actions must be a Discrete or MultiDiscrete space, got {n_actions}")
+    if isinstance(n_actions, (int, np.integer)) and not isinstance(n_actions, bool):
+        return (check_positive_int("n_actions", int(n_actions)),)
+    try:
+        return check_nvec(n_actions)
+    except ValueError:
+        raise ValueError(f"n_actions must be a positive int or a sequence of them (nvec), got {n_actions!r}") from None
 
 
 def encode_actions(actions: torch.Tensor, nvec: Sequence[int]) -> torch.Tensor:
@@ -320,27 +342,37 @@ def _seeded(seed: int, stream: int):
 
 
 class PPOBaseline(nn.Module):
-    """Encoder + linear Policy and Value heads on z (section 4.2's PPO baseline)."""
+    """Encoder + linear Policy and Value heads on z (section 4.2's PPO baseline).
 
-    def __init__(self, obs_dim: int, n_actions: int, *, embedding_dim: int = EMBEDDING_DIM, hidden_dim: int = HIDDEN_DIM, seed: int = 0, _head_dim: int | None = None):
+    ``n_actions``: an int for a Discrete action space, or the ``nvec`` of a MultiDiscrete one
+    (one bin count per action dimension, section 3.4.2.1): the policy layer then emits
+    ``sum(nvec)`` logits, read as a factorised joint policy (:func:`factorised_categorical`).
+    """
+
+    def __init__(self, obs_dim: int, n_actions: int | Sequence[int], *, embedding_dim: int = EMBEDDING_DIM, hidden_dim: int = HIDDEN_DIM, seed: int = 0, _head_dim: int | None = None):
         super().__init__()
         self.obs_dim = check_positive_int("obs_dim", obs_dim)
-        self.n_actions = check_positive_int("n_actions", n_actions)
+        self.nvec = action_nvec(n_actions)
+        self.n_actions = sum(self.nvec)  # policy logits: one per action (Discrete) or per bin (MultiDiscrete)
         self.seed = seed
         head_dim = embedding_dim if _head_dim is None else _head_dim
         with _seeded(seed, 0):
             self.encoder = Encoder(obs_dim, hidden_dim, embedding_dim)
-            self.policy = layer_init(nn.Linear(head_dim, n_actions), std=0.01)
+            self.policy = layer_init(nn.Linear(head_dim, self.n_actions), std=0.01)
             self.value = layer_init(nn.Linear(head_dim, 1), std=1.0)
 
     def features(self, z: torch.Tensor) -> torch.Tensor:
         """What the heads read: z itself (B, k)."""
         return z
 
-    def policy_and_value(self, obs) -> tuple[Categorical, torch.Tensor]:
-        """The action distribution over n_actions and the value estimate (B,) of observations (B, obs_dim)."""
+    def policy_and_value(self, obs) -> tuple[Distribution, torch.Tensor]:
+        """The action distribution and the value estimate (B,) of observations (B, obs_dim).
+
+        A Categorical over the actions (Discrete), or one per action dimension, independent
+        (MultiDiscrete: samples (B, D), log-probabilities and entropies summed over dimensions).
+        """
         x = self.features(self.encoder(_as_obs(obs)))
-        return Categorical(logits=self.policy(x)), self.value(x).squeeze(-1)
+        return factorised_categorical(self.policy(x), self.nvec), self.value(x).squeeze(-1)
 
     def auxiliary_loss(self, obs, actions, next_obs) -> torch.Tensor | None:
         return None
@@ -361,7 +393,7 @@ class XLVIN(PPOBaseline):
     def __init__(
         self,
         obs_dim: int,
-        n_actions: int,
+        n_actions: int | Sequence[int],
         executor_name: str = "erdos-renyi-20x8",
         depth: int = 1,
         *,
@@ -383,8 +415,16 @@ class XLVIN(PPOBaseline):
             raise ValueError(f"hinge must be positive, got {hinge!r}")
         self.hinge = float(hinge)
         self.executor_name = executor_name if executor is None else None
-        self.nvec = (self.n_actions,)
-        actions = all_actions(self.nvec) if tree_actions is None else torch.as_tensor(tree_actions).long()
+        if tree_actions is None:
+            n_joint = math.prod(self.nvec)
+            if n_joint > MAX_TREE_WIDTH:
+                raise ValueError(
+                    f"n_actions={list(self.nvec)} has {n_joint} joint actions, more than "
+                    f"MAX_TREE_WIDTH={MAX_TREE_WIDTH} to expand at every node: pass tree_actions, a subset"
+                )
+            actions = all_actions(self.nvec)
+        else:
+            actions = torch.as_tensor(tree_actions).long()
         if len(actions) == 0:
             raise ValueError("tree_actions must hold at least one action")
         self.register_buffer("tree_actions", actions, persistent=False)  # (W,) or (W, D)
@@ -435,8 +475,10 @@ class XLVIN(PPOBaseline):
         self.replay.add(_as_obs(next_obs))
 
 
-def make_agent(name: str, obs_dim: int, n_actions: int, *, depth: int = 1, seed: int = 0, **kwargs) -> PPOBaseline:
+def make_agent(name: str, obs_dim: int, n_actions: int | Sequence[int], *, depth: int = 1, seed: int = 0, **kwargs) -> PPOBaseline:
     """Build an agent by name: "ppo" (baseline), "xlvin-r" or "xlvin-b" (section 4.2).
+
+    ``n_actions``: an int (Discrete), or the nvec of a MultiDiscrete space (CNAP, section 3.4).
 
     Keyword arguments beyond ``depth`` and ``seed`` go to :class:`XLVIN` (and the shared sizes to
     both). One seed gives the same initial weights and the same negative samples.

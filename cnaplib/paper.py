@@ -34,6 +34,8 @@ DISPLAY_NAMES: dict[str, str] = {
     "ppo": "PPO Baseline",
     "xlvin-r": "XLVIN-R",
     "xlvin-b": "XLVIN-B",
+    "cnap-r": "CNAP-R",
+    "cnap-b": "CNAP-B",
     "cnaplib": "PPO (cnaplib)",
     "stable-baselines3": "PPO (Stable-Baselines3)",
 }
@@ -97,6 +99,25 @@ xlvin-r          199.6  0.4   -265.5 64.6   -182.3 16.0
 xlvin-b          186.3  6.85  -224.7 68.9   -162.2 18.3
 """
 
+# Tables 4.3.2 and 4.3.3 print one line per (model, setting); typed here one line per model,
+# the settings as columns, in the dissertation's order (5, 10, 15 bins; 1, 2, 3 steps).
+_TABLE_4_3_1 = """
+ppo      -4.96  1.24
+cnap-r   63.41 37.89
+cnap-b   55.73 45.10
+"""
+
+_TABLE_4_3_2 = """
+ppo      -2.16  1.25   -4.96  1.24   -3.95  0.77
+cnap-r   20.32 53.13   63.41 37.89   26.21 46.44
+cnap-b   29.46 57.57   55.73 45.10   22.79 41.24
+"""
+
+_TABLE_4_3_3 = """
+cnap-r   63.41 37.89   34.49 47.77   43.61 46.16
+cnap-b   55.73 45.10   46.93 44.13   40.58 48.20
+"""
+
 _GRAPH_SPREAD = "the 40 test graphs of a cell"
 
 TABLES: dict[str, PaperTable] = {
@@ -134,6 +155,31 @@ TABLES: dict[str, PaperTable] = {
         ("best-during-training",),
         "5 seeds",
     ),
+    # Section 4.3 ran the same code as 4.2.1 (best evaluation during training, 5 seeds).
+    "table-4.3.1": PaperTable(
+        "Mean episodic rewards of discretised PPO and two CNAP agents; 10 bins, one message-passing step",
+        "4.3.1",
+        ("ppo", "cnap-r", "cnap-b"),
+        ("MountainCarContinuous-v0",),
+        ("best-during-training",),
+        "5 seeds",
+    ),
+    "table-4.3.2": PaperTable(
+        "Mean episodic rewards with 5, 10 and 15 action bins; one message-passing step",
+        "4.3.2",
+        ("ppo", "cnap-r", "cnap-b"),
+        ("5 bins", "10 bins", "15 bins"),
+        ("best-during-training",),
+        "5 seeds",
+    ),
+    "table-4.3.3": PaperTable(
+        "Mean episodic rewards of CNAP with 1, 2 and 3 message-passing steps; 10 bins",
+        "4.3.3",
+        ("cnap-r", "cnap-b"),
+        ("1 step", "2 steps", "3 steps"),
+        ("best-during-training",),
+        "5 seeds",
+    ),
 }
 """how each transcribed table is laid out and what its spread means"""
 
@@ -142,6 +188,9 @@ _TEXT = {
     "table-4.1.2": _TABLE_4_1_2,
     "table-4.1.3": _TABLE_4_1_3,
     "table-4.2.1": _TABLE_4_2_1,
+    "table-4.3.1": _TABLE_4_3_1,
+    "table-4.3.2": _TABLE_4_3_2,
+    "table-4.3.3": _TABLE_4_3_3,
 }
 
 

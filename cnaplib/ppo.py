@@ -465,8 +465,11 @@ class TrainResult:
 
 
 def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, eval_episodes=100,
-          progress=True, env_kwargs=None, threads=1) -> TrainResult:
+          eval_greedy=True, progress=True, env_kwargs=None, threads=1) -> TrainResult:
     """Train ``agent`` with PPO on ``env_id`` within ``config``'s budget.
+
+    Evaluations (after each update with ``eval_every_update``, and of the final policy) act with
+    the policy's mode if ``eval_greedy``, else they sample from it (seeded, see ``evaluate_episodes``).
 
     Seeds torch (initialise the agent after ``torch.manual_seed`` yourself for identical weights),
     the environments and the minibatch order from ``seed``: one seed, one result.
@@ -498,7 +501,8 @@ def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, ev
                 if eval_every_update:
                     t = time.perf_counter()
                     eval_means.append(evaluate(agent, env_id, eval_episodes, seed=eval_seed,
-                                               env_kwargs=env_kwargs, threads=None))
+                                               greedy=eval_greedy, env_kwargs=env_kwargs,
+                                               threads=None))
                     eval_steps.append(log.steps)
                     eval_time += time.perf_counter() - t
                 recent = np.mean(log.returns[-10:]) if log.returns else float("nan")
@@ -508,8 +512,8 @@ def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, ev
         bar.close()
         envs.close()
         t = time.perf_counter()
-        final = evaluate(agent, env_id, eval_episodes, seed=test_seed, env_kwargs=env_kwargs,
-                         threads=None)
+        final = evaluate(agent, env_id, eval_episodes, seed=test_seed, greedy=eval_greedy,
+                         env_kwargs=env_kwargs, threads=None)
         eval_time += time.perf_counter() - t
     return TrainResult(
         episode_returns=log.returns, episode_lengths=log.lengths, episode_end_steps=log.end_steps,

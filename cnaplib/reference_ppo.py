@@ -116,9 +116,9 @@ def _execute(run: RunSpec) -> dict:
     config = PPOConfig(**p["ppo"])
     start = time.perf_counter()
     if p["implementation"] == "cnaplib":
-        obs_dim, n_actions = env_spaces(p["env_id"], p["env_kwargs"])
+        obs_dim, nvec = env_spaces(p["env_id"], p["env_kwargs"])
         torch.manual_seed(p["seed"])
-        agent = make_agent("ppo", obs_dim, n_actions, seed=p["seed"])
+        agent = make_agent("ppo", obs_dim, nvec, seed=p["seed"])
         result = train(agent, p["env_id"], config, seed=p["seed"], eval_episodes=p["eval_episodes"],
                        progress=False, env_kwargs=p["env_kwargs"])
         final, steps = result.final, result.total_steps

@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from .experiments import RESULTS_DIR, check_budget, get_experiment, load_results
+from .experiments import RESULTS_DIR, check_budget, get_experiment, load_results, runs_of
 from .paper import DISPLAY_NAMES, PAPER
 from .paper import TABLES as PAPER_TABLES
 
@@ -117,6 +117,32 @@ TABLES["ppo-reference"] = TableSpec(
     _per_seed,
     items="seeds",
 )
+
+
+def _setting(column: str) -> dict[str, int]:
+    """Tables 4.3.x: a column key -> the setting it varies ('5 bins' -> n_bins 5, '2 steps' -> depth 2)."""
+    from .cnap_experiments import MAIN_BINS, MAIN_DEPTH
+
+    if column.endswith(("bins",)):
+        return {"bins": int(column.split()[0]), "depth": MAIN_DEPTH}
+    if column.endswith(("step", "steps")):
+        return {"bins": MAIN_BINS, "depth": int(column.split()[0])}
+    return {"bins": MAIN_BINS, "depth": MAIN_DEPTH}  # Table 4.3.1's single column
+
+
+def _cnap_runs(row: str, column: str, budget: str) -> list[str]:
+    """Tables 4.3.x: the cell (agent, setting) is one run per seed of the budget."""
+    from .cnap_experiments import SEEDS, run_id
+
+    setting = _setting(column)
+    return [run_id(row, setting["bins"], setting["depth"], seed) for seed in SEEDS[budget]]
+
+
+for _name in ("table-4.3.1", "table-4.3.2", "table-4.3.3"):
+    TABLES[_name] = TableSpec(
+        _name, "table-4.3", PAPER_TABLES[_name].rows, PAPER_TABLES[_name].columns,
+        ("best-during-training", "final"), _cnap_runs, _per_seed, items="seeds",
+    )
 """every report table, by name"""
 
 
@@ -242,10 +268,18 @@ def provenance(df: pd.DataFrame) -> str:
     text += f"n = {', '.join(map(str, ns))} {items} per cell, std over {items}" if ns else "no results yet"
     missing = df.loc[df["n"] == 0, ["row", "column"]].drop_duplicates()
     if len(missing) and name in TABLES:
-        text += (
-            f"; {len(missing)} cells have no result yet "
-            f"(python -m cnaplib reproduce {TABLES[name].experiment} --budget {budgets})"
-        )
+        spec = TABLES[name]
+        for budget in sorted(set(df["budget"])):
+            declared = {run.run_id for run in runs_of(spec.experiment, budget)}
+            cells = [(r, c) for r, c in missing.itertuples(index=False)]
+            outside = [cell for cell in cells if not set(spec.cell_runs(*cell, budget)) <= declared]
+            if len(cells) > len(outside):
+                text += (
+                    f"; {len(cells) - len(outside)} cells have no result yet "
+                    f"(python -m cnaplib reproduce {spec.experiment} --budget {budget})"
+                )
+            if outside:
+                text += f"; {len(outside)} cells are not part of the {budget} budget"
     if name in PAPER_TABLES:
         text += f"\ndissertation: std over {PAPER_TABLES[name].spread}"
     return text

@@ -77,11 +77,14 @@ def _runs(budget: str) -> list[RunSpec]:
     return runs
 
 
-def env_spaces(env_id: str, env_kwargs: dict) -> tuple[int, int]:
-    """(observation size, number of actions) of ``env_id`` made with ``env_kwargs``."""
+def env_spaces(env_id: str, env_kwargs: dict) -> tuple[int, tuple[int, ...]]:
+    """(observation size, action nvec) of ``env_id`` made with ``env_kwargs``: nvec is ``(n,)``
+    for Discrete(n), one bin count per dimension for MultiDiscrete (``make_agent`` takes either)."""
+    from .agents import action_nvec
+
     env = make_env(env_id, **env_kwargs)
     try:
-        return int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+        return int(np.prod(env.observation_space.shape)), action_nvec(env.action_space)
     finally:
         env.close()
 
@@ -91,9 +94,9 @@ def _execute(run: RunSpec) -> dict:
     from .ppo import PPOConfig, train
 
     p = run.params
-    obs_dim, n_actions = env_spaces(p["env_id"], p["env_kwargs"])
+    obs_dim, nvec = env_spaces(p["env_id"], p["env_kwargs"])
     torch.manual_seed(p["seed"])
-    agent = make_agent(p["agent"], obs_dim, n_actions, depth=p["depth"], seed=p["seed"])
+    agent = make_agent(p["agent"], obs_dim, nvec, depth=p["depth"], seed=p["seed"])
     result = train(
         agent,
         p["env_id"],

@@ -91,28 +91,30 @@ def test_wrapped_environments_pass_the_env_checker(env_id):
     assert isinstance(env.action_space, (spaces.Discrete, spaces.MultiDiscrete))
 
 
-@pytest.mark.parametrize("n_dims, n_bins", [(1, 4), (2, 3), (3, 2)])
-def test_factorised_policy_matches_the_brute_force_joint(n_dims, n_bins):
+@pytest.mark.parametrize("nvec", [[4], [3, 3], [2, 2, 2], [2, 4], [3, 1, 2]])
+def test_factorised_policy_matches_the_brute_force_joint(nvec):
     torch.manual_seed(0)
-    logits = torch.randn(5, n_dims * n_bins)
-    dist = factorised_categorical(logits, [n_bins] * n_dims)
-    # The joint distribution over all n_bins ** n_dims actions, built by hand.
-    per_dim = torch.softmax(logits.view(5, n_dims, n_bins), dim=-1)
-    joint = {a: torch.stack([per_dim[:, d, a[d]] for d in range(n_dims)]).prod(0)
-             for a in itertools.product(range(n_bins), repeat=n_dims)}
+    n_dims = len(nvec)
+    logits = torch.randn(5, sum(nvec))
+    dist = factorised_categorical(logits, nvec)
+    # The joint distribution over all prod(nvec) actions, built by hand.
+    per_dim = [torch.softmax(part, dim=-1) for part in logits.split(nvec, dim=-1)]
+    joint = {a: torch.stack([per_dim[d][:, a[d]] for d in range(n_dims)]).prod(0)
+             for a in itertools.product(*(range(n) for n in nvec))}
     total = sum(joint.values())
     torch.testing.assert_close(total, torch.ones(5))
     for a, p in joint.items():
         action = torch.tensor(a).expand(5, n_dims) if n_dims > 1 else torch.full((5,), a[0])
         torch.testing.assert_close(dist.log_prob(action), torch.log(p))
         # ... and equals the sum of the per-dimension log-probabilities.
-        per = sum(torch.log(per_dim[:, d, a[d]]) for d in range(n_dims))
+        per = sum(torch.log(per_dim[d][:, a[d]]) for d in range(n_dims))
         torch.testing.assert_close(dist.log_prob(action), per)
     entropy = -sum(p * torch.log(p) for p in joint.values())
     torch.testing.assert_close(dist.entropy(), entropy)
-    sample = dist.sample()
-    assert sample.shape == ((5, n_dims) if n_dims > 1 else (5,))
-    assert ((sample >= 0) & (sample < n_bins)).all()
+    sample = dist.sample((200,))  # (200, 5[, D]): every bin drawn lies inside its dimension
+    assert sample.shape == ((200, 5, n_dims) if n_dims > 1 else (200, 5))
+    bins = sample.reshape(-1, n_dims)
+    assert ((bins >= 0) & (bins < torch.tensor(nvec))).all()
     mode = dist.mode
     best = max(joint, key=lambda a: joint[a][0].item())
     assert tuple(np.atleast_1d(mode[0].numpy())) == best
@@ -122,4 +124,4 @@ def test_factorised_policy_refuses_bad_shapes():
     with pytest.raises(ValueError, match="logits must end in sum\\(nvec\\) = 6"):
         factorised_categorical(torch.zeros(2, 5), [3, 3])
     with pytest.raises(ValueError, match="nvec must be"):
-        factorised_categorical(torch.zeros(2, 5), [2, 3])
+        factorised_categorical(torch.zeros(2, 5), [0, 5])

@@ -1,4 +1,5 @@
-"""Environments: gymnasium's classic control (appendix A.4.1), action discretisation (section 3.4.1)."""
+"""Environments: gymnasium's classic control (appendix A.4.1), action discretisation (section 3.4.1)
+and the discretised MountainCarContinuous of section 4.3."""
 
 from cnaplib.envs.classic import (
     BATCHED_ENVS,
@@ -13,10 +14,37 @@ from cnaplib.envs.classic import (
     max_episode_steps,
 )
 from cnaplib.envs.discretise import DiscretiseActions, bin_centres
+from cnaplib.envs.maze import (
+    BUMP_REWARD,
+    GOAL_REWARD,
+    MAZE_ENV_ID,
+    MOVE_NAMES,
+    MOVES,
+    REVISIT_REWARD,
+    STEP_REWARD,
+    Maze,
+    MazeEnv,
+    MazeMDP,
+    bfs_distances,
+    generate_levels,
+    generate_mazes,
+    group_by_level,
+    load_vin_mazes,
+    maze_mdp,
+    maze_values,
+)
+from cnaplib.envs.continuous import (  # registers cnaplib/DiscretisedMountainCarContinuous-v0
+    DISCRETISED_MCC_ID,
+    DiscretisedMountainCarContinuousVectorEnv,
+    make_discretised_mountain_car,
+)
 
 __all__ = [
     "DiscretiseActions",
     "bin_centres",
+    "DISCRETISED_MCC_ID",
+    "DiscretisedMountainCarContinuousVectorEnv",
+    "make_discretised_mountain_car",
     "BATCHED_ENVS",
     "CLASSIC_ENV_IDS",
     "DISSERTATION_ENV_KWARGS",
@@ -27,4 +55,21 @@ __all__ = [
     "make_env",
     "make_vector_env",
     "max_episode_steps",
+    "BUMP_REWARD",
+    "GOAL_REWARD",
+    "MAZE_ENV_ID",
+    "MOVE_NAMES",
+    "MOVES",
+    "REVISIT_REWARD",
+    "STEP_REWARD",
+    "Maze",
+    "MazeEnv",
+    "MazeMDP",
+    "bfs_distances",
+    "generate_levels",
+    "generate_mazes",
+    "group_by_level",
+    "load_vin_mazes",
+    "maze_mdp",
+    "maze_values",
 ]
