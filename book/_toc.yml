@@ -8,6 +8,8 @@ parts:
       - file: notebooks/01_value_iteration
       - file: notebooks/02_gnn_executor
       - file: notebooks/03_xlvin
+      - file: notebooks/04_maze
+      - file: notebooks/05_cnap_continuous
   - caption: Back matter
     chapters:
       - file: book/references

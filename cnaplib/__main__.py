@@ -68,8 +68,20 @@ def _reproduce(args) -> int:
 
 
 def _report(args) -> int:
+    from .figures import FIGURES, figure_data, save_figure
     from .report import format_table, table
 
+    if args.name in FIGURES:
+        if args.csv:
+            for part, df in figure_data(args.name, args.budget, args.results_dir).items():
+                print(f"# {part}")
+                df.to_csv(sys.stdout, index=False)
+            return 0
+        text, paths = save_figure(args.name, args.budget, args.results_dir)
+        print(text)
+        for path in paths:
+            print(f"figure written to {path}")
+        return 0
     df = table(args.name, args.budget, args.results_dir)
     if args.csv:
         df.to_csv(sys.stdout, index=False)
@@ -80,6 +92,7 @@ def _report(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     from .experiments import BUDGETS, EXPERIMENTS, RESULTS_DIR
+    from .figures import FIGURES
     from .report import TABLES
     from .weights import PRETRAINED, WEIGHTS_DIR
 
@@ -101,11 +114,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_reproduce, parser=p)
 
-    p = sub.add_parser("report", help="print a table: ours beside the dissertation's numbers")
-    p.add_argument("name", choices=list(TABLES), help="which table")
+    p = sub.add_parser("report", help="print a table, or draw a figure: ours beside the dissertation's numbers")
+    p.add_argument("name", choices=[*TABLES, *FIGURES], help="which table or figure (a figure is also written as PNG files)")
     p.add_argument("--budget", choices=BUDGETS, default=None, help="default: full where all its results exist, else quick")
     p.add_argument("--results-dir", default=str(RESULTS_DIR), help="root of the results store (default: %(default)s)")
-    p.add_argument("--csv", action="store_true", help="print the table as CSV (one line per cell)")
+    p.add_argument("--csv", action="store_true", help="print the table as CSV (one line per cell); a figure's numbers as CSV")
     p.set_defaults(func=_report, parser=p)
 
     args = parser.parse_args(argv)

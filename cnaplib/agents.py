@@ -125,7 +125,11 @@ def layer_init(layer: nn.Linear, std: float = math.sqrt(2), bias: float = 0.0) -
 
 
 class Encoder(nn.Module):
-    """z: S -> R^k, a three-layer MLP with ReLU between the layers."""
+    """z: S -> R^k, a three-layer MLP with ReLU between the layers.
+
+    Observations with several axes (a maze's (3, H, W) channels) are flattened first: a batch
+    (B, *shape) becomes (B, prod(shape)) = (B, obs_dim).
+    """
 
     def __init__(self, obs_dim: int, hidden_dim: int = HIDDEN_DIM, embedding_dim: int = EMBEDDING_DIM):
         super().__init__()
@@ -138,7 +142,37 @@ class Encoder(nn.Module):
         )
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)  # (..., k)
+        if obs.ndim > 2:
+            obs = obs.flatten(1)
+        return self.net(obs)  # (B, k)
+
+
+class ConvEncoder(nn.Module):
+    """z: S -> R^k for image-like observations (C, H, W), e.g. a maze's channels.
+
+    Two 3x3 convolutions (32 channels, same padding, ReLU), then a linear layer to R^k: the
+    convolutions see the same local pattern (agent next to goal, wall ahead) wherever it occurs,
+    which an MLP on the flattened grid must learn once per cell. Flat observations (B, C*H*W), as
+    the replay buffer stores them, are reshaped first.
+    """
+
+    def __init__(self, shape: Sequence[int], embedding_dim: int = EMBEDDING_DIM, channels: int = 32):
+        super().__init__()
+        if len(shape) != 3 or any(int(n) < 1 for n in shape):
+            raise ValueError(f"encoder_shape must be (channels, height, width) of positive sizes, got {shape!r}")
+        self.shape = tuple(int(n) for n in shape)
+        c, h, w = self.shape
+        self.net = nn.Sequential(
+            nn.Conv2d(c, channels, 3, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(channels, channels, 3, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+            layer_init(nn.Linear(channels * h * w, embedding_dim)),
+        )
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs.reshape(-1, *self.shape))  # (B, k)
 
 
 class Transition(nn.Module):
@@ -347,17 +381,24 @@ class PPOBaseline(nn.Module):
     ``n_actions``: an int for a Discrete action space, or the ``nvec`` of a MultiDiscrete one
     (one bin count per action dimension, section 3.4.2.1): the policy layer then emits
     ``sum(nvec)`` logits, read as a factorised joint policy (:func:`factorised_categorical`).
+    ``encoder_shape``: (C, H, W) of image-like observations for a :class:`ConvEncoder` instead of
+    the MLP :class:`Encoder` (``obs_dim`` must be C * H * W).
     """
 
-    def __init__(self, obs_dim: int, n_actions: int | Sequence[int], *, embedding_dim: int = EMBEDDING_DIM, hidden_dim: int = HIDDEN_DIM, seed: int = 0, _head_dim: int | None = None):
+    def __init__(self, obs_dim: int, n_actions: int | Sequence[int], *, embedding_dim: int = EMBEDDING_DIM, hidden_dim: int = HIDDEN_DIM, encoder_shape: Sequence[int] | None = None, seed: int = 0, _head_dim: int | None = None):
         super().__init__()
         self.obs_dim = check_positive_int("obs_dim", obs_dim)
         self.nvec = action_nvec(n_actions)
         self.n_actions = sum(self.nvec)  # policy logits: one per action (Discrete) or per bin (MultiDiscrete)
         self.seed = seed
         head_dim = embedding_dim if _head_dim is None else _head_dim
+        if encoder_shape is not None and math.prod(encoder_shape) != self.obs_dim:
+            raise ValueError(f"encoder_shape={tuple(encoder_shape)} must hold obs_dim={obs_dim} values")
         with _seeded(seed, 0):
-            self.encoder = Encoder(obs_dim, hidden_dim, embedding_dim)
+            if encoder_shape is None:
+                self.encoder = Encoder(obs_dim, hidden_dim, embedding_dim)
+            else:
+                self.encoder = ConvEncoder(encoder_shape, embedding_dim)
             self.policy = layer_init(nn.Linear(head_dim, self.n_actions), std=0.01)
             self.value = layer_init(nn.Linear(head_dim, 1), std=1.0)
 
@@ -402,12 +443,13 @@ class XLVIN(PPOBaseline):
         gamma: float = 0.99,
         hinge: float = 1.0,
         graphs: str = "per-action",
+        encoder_shape: Sequence[int] | None = None,
         tree_actions: torch.Tensor | None = None,
         buffer_capacity: int = 50_000,
         executor: ValueIterationExecutor | None = None,
         seed: int = 0,
     ):
-        super().__init__(obs_dim, n_actions, embedding_dim=embedding_dim, hidden_dim=hidden_dim, seed=seed, _head_dim=2 * embedding_dim)
+        super().__init__(obs_dim, n_actions, embedding_dim=embedding_dim, hidden_dim=hidden_dim, encoder_shape=encoder_shape, seed=seed, _head_dim=2 * embedding_dim)
         from .weights import load_pretrained  # cnaplib.weights needs only cnaplib.executor
 
         self.depth = check_positive_int("depth", depth)

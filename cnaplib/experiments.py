@@ -362,4 +362,4 @@ EXPERIMENTS["table-4.1"] = Experiment(
 
 
 # Experiments declared in their own modules register themselves on import.
-from . import cnap_experiments, reference_ppo, xlvin_experiments  # noqa: E402,F401  (table-4.3, ppo-reference, table-4.2.1)
+from . import cnap_experiments, maze_experiments, reference_ppo, xlvin_experiments  # noqa: E402,F401

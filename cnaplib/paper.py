@@ -219,3 +219,22 @@ def paper_value(table: str, row: str, column: str, metric: str) -> tuple[float, 
     if table not in PAPER:
         raise ValueError(f"table must be one of {list(PAPER)}, got {table!r}")
     return PAPER[table].get((row, column, metric))
+
+
+# --------------------------------------------------------------------------------------------
+# Figures: the dissertation prints no numbers for them; these are its text's readings.
+# --------------------------------------------------------------------------------------------
+
+FIGURE_READINGS: dict[str, dict[str, float | str]] = {
+    "figure-4.2.2": {
+        # Section 4.2.2: "Encoder's output only reaches around R^2 ~ 0.85 of fitting the ground-truth
+        # V* values, while Executor's output successfully raises the predictability to R^2 ~ 1.0".
+        "encoder_r2": 0.85,
+        "executor_r2": 1.0,
+        # Section 4.2.3: "trained models at level=3 or 4 already can generalise reasonably well to
+        # more difficult maze levels".
+        "generalises_from_level": 3,
+        "source": "sections 4.2.2 and 4.2.3 (read from the text; Figure 4.2.2 has no printed numbers)",
+    },
+}
+"""approximate values the dissertation's text reads off its figures"""

@@ -240,6 +240,18 @@ def side_by_side(df: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def show(name: str, budget: str | None = None, metric: str | None = None, results_dir: str | Path = RESULTS_DIR) -> pd.DataFrame:
+    """For notebooks: print where table ``name``'s numbers come from, return its :func:`side_by_side`
+    (only ``metric``'s columns if given)."""
+    df = table(name, budget, results_dir)
+    print(provenance(df))
+    if metric is not None:
+        if metric not in set(df["metric"]):
+            raise ValueError(f"metric must be one of {sorted(set(df['metric']))}, got {metric!r}")
+        df = df[df["metric"] == metric]
+    return side_by_side(df)
+
+
 def format_table(df: pd.DataFrame) -> str:
     """A text rendering of a :func:`table` DataFrame: :func:`side_by_side`, then where the numbers come from."""
     name = df.attrs.get("table", "")
@@ -285,4 +297,4 @@ def provenance(df: pd.DataFrame) -> str:
     return text
 
 
-__all__ = ["COLUMNS", "TABLES", "TableSpec", "available_budget", "format_table", "get_table", "provenance", "side_by_side", "table"]
+__all__ = ["COLUMNS", "TABLES", "TableSpec", "available_budget", "format_table", "get_table", "provenance", "show", "side_by_side", "table"]

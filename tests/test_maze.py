@@ -27,6 +27,7 @@ from cnaplib.envs import (
     load_vin_mazes,
     maze_mdp,
     maze_values,
+    play_mazes,
 )
 from cnaplib.mdp import greedy_policy, policy_values, value_iteration
 
@@ -299,6 +300,46 @@ def test_greedy_policy_of_v_star_solves_every_maze_in_level_steps(mazes):
             steps += 1
         assert info["success"] and reward == GOAL_REWARD
         assert steps == m.level
+
+
+def hashed_policy(obs):
+    """A deterministic policy that differs from cell to cell and maze to maze: a hash of the observation."""
+    flat = obs.reshape(len(obs), -1)
+    weights = np.arange(1, flat.shape[1] + 1) % 7 + 1
+    return (flat @ weights).astype(np.int64) % 8
+
+
+def test_play_mazes_equals_maze_env_episode_by_episode(mazes):
+    success, steps = play_mazes(hashed_policy, mazes)
+    env = MazeEnv(mazes)
+    outcomes = set()
+    for i, m in enumerate(mazes):
+        obs, _ = env.reset(options={"maze": i})
+        n, terminated = 0, False
+        while not terminated and n < 64:
+            obs, reward, terminated, _, info = env.step(int(hashed_policy(obs[None])[0]))
+            n += 1
+        assert (success[i], steps[i]) == (info["success"], n)
+        outcomes.add((bool(success[i]), reward))
+    assert len(outcomes) >= 2  # bumps, revisits and goals all occur among 60 mazes
+    # The V* policy solves every maze, in exactly its level's number of moves.
+    policies = [(maze_mdp(m), value_iteration(maze_mdp(m).mdp, eps=1e-8, max_iters=100_000).policy) for m in mazes]
+
+    # A maze's walls and goal identify its V* policy (two mazes sharing both share it).
+    mm_by_walls = {(m.walls.tobytes(), m.goal): k for k, m in enumerate(mazes)}
+
+    def v_star_policy(obs):
+        actions = []
+        for o in obs:
+            k = mm_by_walls[(o[0].astype(bool).tobytes(), tuple(np.argwhere(o[1])[0]))]
+            mm, policy = policies[k]
+            actions.append(policy[mm.index[tuple(np.argwhere(o[2])[0])]])
+        return np.array(actions)
+
+    success, steps = play_mazes(v_star_policy, mazes)
+    assert success.all() and (steps == [m.level for m in mazes]).all()
+    with pytest.raises(ValueError, match="policy must give"):
+        play_mazes(lambda obs: np.full(len(obs), 9), mazes[:2])
 
 
 # ------------------------------------------------------------------ generators

@@ -32,6 +32,7 @@ from cnaplib.envs.maze import (
     load_vin_mazes,
     maze_mdp,
     maze_values,
+    play_mazes,
 )
 from cnaplib.envs.continuous import (  # registers cnaplib/DiscretisedMountainCarContinuous-v0
     DISCRETISED_MCC_ID,
@@ -72,4 +73,5 @@ __all__ = [
     "load_vin_mazes",
     "maze_mdp",
     "maze_values",
+    "play_mazes",
 ]

@@ -400,6 +400,53 @@ class MazeEnv(gym.Env):
         return self.maze.render(self.position, self.visited)
 
 
+def play_mazes(policy, mazes: Sequence[Maze], *, max_steps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Play one episode of every maze at once, from its start, by :class:`MazeEnv`'s rules.
+
+    ``policy`` maps observations (B, 3, H, W) float32, those of the still-running mazes, to B
+    actions. Returns ``(success, steps)``, both (M,): whether each episode reached the goal and
+    how many moves it made. ``max_steps`` (default H * W, the registered time limit) cuts the
+    rest off as failures. The same episodes as MazeEnv, batched: one policy call per step.
+    """
+    if len(mazes) == 0:
+        raise ValueError("mazes must hold at least one Maze")
+    shapes = {m.shape for m in mazes}
+    if len(shapes) != 1:
+        raise ValueError(f"mazes must all have one shape, got shapes {sorted(shapes)}")
+    (h, w), m = shapes.pop(), len(mazes)
+    max_steps = h * w if max_steps is None else check_positive_int("max_steps", max_steps)
+    obs = np.stack([maze.to_observation() for maze in mazes])  # (M, 3, H, W)
+    position = np.array([maze.start for maze in mazes])  # (M, 2)
+    goal = np.array([maze.goal for maze in mazes])
+    visited = obs[:, 2].astype(bool)
+    success, steps = np.zeros(m, dtype=bool), np.zeros(m, dtype=np.int64)
+    running = np.arange(m)
+    for _ in range(max_steps):
+        if len(running) == 0:
+            break
+        actions = np.asarray(policy(obs[running]), dtype=np.int64).reshape(-1)
+        if actions.shape != (len(running),) or ((actions < 0) | (actions >= N_ACTIONS)).any():
+            raise ValueError(f"policy must give {len(running)} actions in [0, {N_ACTIONS}), got {actions!r}")
+        steps[running] += 1
+        target = position[running] + MOVES[actions]  # (R, 2)
+        inside = (target >= 0).all(1) & (target[:, 0] < h) & (target[:, 1] < w)
+        r, c = np.where(inside, target[:, 0], 0), np.where(inside, target[:, 1], 0)
+        bump = ~inside | obs[running, 0, r, c].astype(bool)
+        moving = running[~bump]
+        tr, tc = r[~bump], c[~bump]
+        revisit = visited[moving, tr, tc]
+        obs[moving, 2, position[moving, 0], position[moving, 1]] = 0.0  # the agent leaves its cell
+        obs[moving, 2, tr, tc] = 1.0
+        visited[moving, tr, tc] = True
+        position[moving] = np.stack([tr, tc], axis=1)
+        reached = ~revisit & (tr == goal[moving, 0]) & (tc == goal[moving, 1])
+        success[moving[reached]] = True
+        going_on = np.zeros(m, dtype=bool)
+        going_on[moving[~revisit & ~reached]] = True
+        running = running[going_on[running]]
+    return success, steps
+
+
 def register_maze_env() -> None:
     """Register :class:`MazeEnv` as ``cnaplib/Maze-v0`` once (a second call does nothing).
 

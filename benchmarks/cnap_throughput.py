@@ -1,0 +1,80 @@
+"""Training throughput on the discretised MountainCarContinuous (10 bins), measured side by side in
+one run: the discretised PPO baseline and CNAP-R with 1, 2 and 3 message-passing steps, at equal
+settings (the dissertation's 5 environments and 5 epochs of minibatch 128; no evaluation).
+
+    python benchmarks/cnap_throughput.py [--rollouts 3] [--steps 200] [--repeats 1]
+
+Each contender trains for ``rollouts`` rollouts of ``steps`` steps in every environment; the rate
+is training env steps per second of wall time (rollouts and PPO updates together).
+"""
+
+import argparse
+import platform
+import time
+
+import torch
+
+from cnaplib import __version__
+from cnaplib.agents import make_agent
+from cnaplib.envs import DISCRETISED_MCC_ID
+from cnaplib.experiments import RESULTS_DIR
+from cnaplib.io import atomic_write_json
+from cnaplib.ppo import PPOConfig, train
+
+N_BINS = 10
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rollouts", type=int, default=3, help="rollouts (one PPO update each)")
+    parser.add_argument("--steps", type=int, default=200, help="steps of each of the 5 envs per rollout")
+    parser.add_argument("--repeats", type=int, default=1, help="each timing is the best of this many runs")
+    parser.add_argument("--out", default=str(RESULTS_DIR / "benchmarks" / "cnap-throughput.json"),
+                        help="where the measured rates are written (the book reads them)")
+    args = parser.parse_args()
+    config = PPOConfig(n_envs=5, n_rollouts=args.rollouts, episodes_per_rollout=None, steps_per_rollout=args.steps,
+                       updates_per_rollout=1, ppo_epochs=5, minibatch_size=128)
+
+    def ours(name, depth):
+        def run():
+            torch.manual_seed(0)
+            agent = make_agent(name, 2, N_BINS, depth=depth, seed=0)
+            start = time.perf_counter()
+            result = train(agent, DISCRETISED_MCC_ID, config, seed=0, progress=False, env_kwargs={"n_bins": N_BINS},
+                           eval_episodes=1)
+            return result.total_steps / (time.perf_counter() - start - result.eval_time_s)
+        return run
+
+    contenders = {
+        "PPO (discretised)": ours("ppo", 1),
+        "CNAP-R 1 step": ours("xlvin-r", 1),
+        "CNAP-R 2 steps": ours("xlvin-r", 2),
+        "CNAP-R 3 steps": ours("xlvin-r", 3),
+    }
+    rates = {}
+    for name, fn in contenders.items():
+        rates[name] = max(fn() for _ in range(args.repeats))
+        print(f"  {name:20s} {rates[name]:9.0f} env steps/s", flush=True)
+    ppo = rates["PPO (discretised)"]
+    steps = config.n_envs * config.n_rollouts * config.steps_per_rollout
+    print(f"{DISCRETISED_MCC_ID} ({N_BINS} bins), {steps} training steps: 5 envs x {args.steps} steps x "
+          f"{args.rollouts} rollouts, {config.ppo_epochs} epochs of minibatch {config.minibatch_size}; one torch thread")
+    for depth in (1, 2, 3):
+        name = f"CNAP-R {depth} step" + ("s" if depth > 1 else "")
+        print(f"  {name} cost per step: {ppo / rates[name]:6.1f}x the baseline's (tree of {sum(N_BINS**d for d in range(depth + 1))} nodes)")
+    atomic_write_json(args.out, {
+        "command": "python benchmarks/cnap_throughput.py",
+        "settings": {"env": DISCRETISED_MCC_ID, "n_bins": N_BINS, "n_envs": config.n_envs,
+                     "steps_per_rollout": config.steps_per_rollout, "n_rollouts": config.n_rollouts,
+                     "ppo_epochs": config.ppo_epochs, "minibatch_size": config.minibatch_size,
+                     "torch_threads": 1, "repeats": args.repeats},
+        "env_steps_per_second": rates,
+        "library_version": __version__,
+        "torch_version": torch.__version__,
+        "platform": platform.platform(),
+    })
+    print(f"written to {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""Figures of our results, with the dissertation's reading beside them.
+
+A figure is drawn from the result files of one experiment, like a table (:mod:`cnaplib.report`):
+:func:`figure_data` gathers the numbers as tidy DataFrames, :func:`draw` makes the matplotlib
+figures, :func:`save_figure` writes them as PNG files next to the results
+(``results/<budget>/<figure>/``) and returns the text that ``python -m cnaplib report`` prints.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .experiments import RESULTS_DIR, check_budget, load_results, runs_of
+from .paper import FIGURE_READINGS
+
+FIGURES = ("figure-4.2.2",)
+"""every figure ``report`` can draw"""
+
+
+def check_figure(name: str) -> str:
+    if name not in FIGURES:
+        raise ValueError(f"figure must be one of {list(FIGURES)}, got {name!r}")
+    return name
+
+
+def available_budget(name: str, results_dir: str | Path = RESULTS_DIR) -> str:
+    """``full`` if every full-budget run of the figure's experiment has a result, else ``quick``."""
+    check_figure(name)
+    full = load_results(name, "full", results_dir)
+    return "full" if {r.run_id for r in runs_of(name, "full")} <= set(full) else "quick"
+
+
+def figure_data(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> dict[str, pd.DataFrame]:
+    """Figure 4.2.2's numbers, one line per seed and model: ``r2`` and ``success`` DataFrames."""
+    check_figure(name)
+    budget = available_budget(name, results_dir) if budget is None else check_budget(budget)
+    results = load_results(name, budget, results_dir)
+    r2, success, curriculum = [], [], []
+    for result in results.values():
+        seed = result["spec"]["params"]["seed"]
+        for model in result["models"]:
+            for part in ("encoder", "executor"):
+                for split, key in (("held-out mazes", part), ("fitting mazes", f"{part}_in_sample")):
+                    r2.append({"seed": seed, "trained_up_to": model["trained_up_to"], "output": part, "cells": split, "r2": model["r2"][key]})
+            for level, rate in model["test_success"].items():
+                success.append({"seed": seed, "trained_up_to": model["trained_up_to"], "test_level": int(level), "success": rate})
+        for record in result["curriculum"]:
+            curriculum.append({"seed": seed, **{k: v for k, v in record.items() if k != "success_curve"}})
+    out = {"r2": pd.DataFrame(r2), "success": pd.DataFrame(success), "curriculum": pd.DataFrame(curriculum)}
+    for df in out.values():
+        df.attrs.update(figure=name, budget=budget, n_seeds=len(results))
+    return out
+
+
+def draw(data: dict[str, pd.DataFrame]):
+    """(figure a, figure b): R-squared per level, and the success heatmap (trained level x test level)."""
+    import matplotlib.pyplot as plt
+    import seaborn as sns
+
+    reading = FIGURE_READINGS["figure-4.2.2"]
+    r2, success = data["r2"], data["success"]
+    budget, n = r2.attrs.get("budget", "?"), r2.attrs.get("n_seeds", 0)
+    fig_a, ax = plt.subplots(figsize=(7, 4))
+    sns.lineplot(r2, x="trained_up_to", y="r2", hue="output", style="cells", markers=True, errorbar=("pi", 100), ax=ax)
+    for key, colour in (("encoder_r2", "C0"), ("executor_r2", "C1")):
+        ax.axhline(reading[key], color=colour, ls=":", lw=1)
+        ax.annotate(f"dissertation, {key.split('_')[0]} ≈ {reading[key]}", (r2.trained_up_to.max(), reading[key]),
+                    ha="right", va="bottom", fontsize=8, color=colour)
+    levels = sorted(r2.trained_up_to.unique())
+    ax.set_xticks(levels, ["untrained" if lv == 0 else str(lv) for lv in levels])
+    ax.set(xlabel="trained up to level", ylabel="R² of a linear fit to V*",
+           title=f"(a) How linearly z and X predict V* ({budget} budget, {n} seeds; band: min-max)")
+    ax.set_ylim(min(-0.05, r2.r2.min() - 0.05), 1.05)
+    fig_a.tight_layout()
+
+    grid = success.groupby(["trained_up_to", "test_level"]).success.mean().unstack("test_level")
+    grid.index = ["untrained" if lv == 0 else f"level {lv}" for lv in grid.index]
+    fig_b, ax = plt.subplots(figsize=(1.0 + 0.7 * grid.shape[1], 0.9 + 0.45 * grid.shape[0]))
+    sns.heatmap(100 * grid, annot=True, fmt=".0f", vmin=0, vmax=100, cmap="viridis", cbar_kws={"label": "success %"}, ax=ax)
+    ax.set(xlabel="test level (held-out mazes)", ylabel="model trained up to",
+           title=f"(b) Success rate, greedy policy ({budget} budget, mean of {n} seeds)")
+    fig_b.tight_layout()
+    return fig_a, fig_b
+
+
+def summary_text(data: dict[str, pd.DataFrame]) -> str:
+    """The numbers behind the figure, as printed tables."""
+    r2, success, curriculum = data["r2"], data["success"], data["curriculum"]
+    reading = FIGURE_READINGS["figure-4.2.2"]
+    r2_table = r2.groupby(["trained_up_to", "output", "cells"]).r2.agg(["mean", "std", "min", "max"]).round(3)
+    grid = (100 * success.groupby(["trained_up_to", "test_level"]).success.mean().unstack("test_level")).round(1)
+    levels = curriculum.groupby("level").agg(updates=("updates", "mean"), passed=("passed", "sum"), train_success=("train_success", "mean"))
+    return "\n".join([
+        f"Figure 4.2.2 ({r2.attrs.get('budget')} budget, {r2.attrs.get('n_seeds')} seeds)",
+        "(a) R² of V* from a linear fit on z (encoder) and X (executor), by the level trained up to (0 = untrained):",
+        r2_table.to_string(),
+        f"dissertation ({reading['source']}): encoder ≈ {reading['encoder_r2']}, executor ≈ {reading['executor_r2']}",
+        "(b) success % on held-out mazes; rows: trained up to level, columns: test level:",
+        grid.to_string(),
+        "curriculum: PPO updates per level (mean over seeds), seeds that passed the 95% threshold, training-maze success:",
+        levels.round(3).to_string(),
+    ])
+
+
+def save_figure(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> tuple[str, list[Path]]:
+    """Draw figure ``name`` into ``results_dir/<budget>/<name>/`` (PNG); return its text and the paths."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    data = figure_data(name, budget, results_dir)
+    if data["r2"].empty:
+        budget = data["r2"].attrs["budget"]
+        return f"{name}: no results yet (python -m cnaplib reproduce {name} --budget {budget})", []
+    out_dir = Path(results_dir) / data["r2"].attrs["budget"] / name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for suffix, fig in zip("ab", draw(data)):
+        path = out_dir / f"{name}{suffix}.png"
+        tmp = path.with_suffix(".tmp.png")
+        fig.savefig(tmp, dpi=120)  # written whole, then moved into place
+        tmp.replace(path)
+        plt.close(fig)
+        paths.append(path)
+    return summary_text(data), paths
+
+
+__all__ = ["FIGURES", "available_budget", "draw", "figure_data", "save_figure", "summary_text"]
