@@ -37,7 +37,8 @@ def figure_data(name: str, budget: str | None = None, results_dir: str | Path = 
     """Figure 4.2.2's numbers, one line per seed and model: ``r2`` and ``success`` DataFrames."""
     check_figure(name)
     budget = available_budget(name, results_dir) if budget is None else check_budget(budget)
-    results = load_results(name, budget, results_dir)
+    results = {k: r for k, r in load_results(name, budget, results_dir).items()
+               if r["spec"]["params"].get("encoder", "conv") == "conv"}  # the figure's agent
     r2, success, curriculum = [], [], []
     for result in results.values():
         seed = result["spec"]["params"]["seed"]
@@ -55,6 +56,10 @@ def figure_data(name: str, budget: str | None = None, results_dir: str | Path = 
     return out
 
 
+def _seeds(n: int) -> str:
+    return f"{n} seed" + ("" if n == 1 else "s")
+
+
 def draw(data: dict[str, pd.DataFrame]):
     """(figure a, figure b): R-squared per level, and the success heatmap (trained level x test level)."""
     import matplotlib.pyplot as plt
@@ -63,7 +68,7 @@ def draw(data: dict[str, pd.DataFrame]):
     reading = FIGURE_READINGS["figure-4.2.2"]
     r2, success = data["r2"], data["success"]
     budget, n = r2.attrs.get("budget", "?"), r2.attrs.get("n_seeds", 0)
-    fig_a, ax = plt.subplots(figsize=(7, 4))
+    fig_a, ax = plt.subplots(figsize=(8.5, 4))
     sns.lineplot(r2, x="trained_up_to", y="r2", hue="output", style="cells", markers=True, errorbar=("pi", 100), ax=ax)
     for key, colour in (("encoder_r2", "C0"), ("executor_r2", "C1")):
         ax.axhline(reading[key], color=colour, ls=":", lw=1)
@@ -72,16 +77,21 @@ def draw(data: dict[str, pd.DataFrame]):
     levels = sorted(r2.trained_up_to.unique())
     ax.set_xticks(levels, ["untrained" if lv == 0 else str(lv) for lv in levels])
     ax.set(xlabel="trained up to level", ylabel="R² of a linear fit to V*",
-           title=f"(a) How linearly z and X predict V* ({budget} budget, {n} seeds; band: min-max)")
-    ax.set_ylim(min(-0.05, r2.r2.min() - 0.05), 1.05)
+           title=f"(a) How linearly z and X predict V* ({budget} budget, {_seeds(n)}; band: min-max)")
+    floor = -0.5  # a fit worse than the mean on fresh mazes: shown at the floor, printed exactly in the text
+    ax.set_ylim(max(floor, min(-0.05, r2.r2.min() - 0.05)), 1.05)
+    if r2.r2.min() < floor:
+        ax.text(0.01, 0.01, f"values below {floor} are cut off (minimum {r2.r2.min():.2f})", transform=ax.transAxes, fontsize=8)
+    sns.move_legend(ax, "center left", bbox_to_anchor=(1.0, 0.5))
     fig_a.tight_layout()
 
     grid = success.groupby(["trained_up_to", "test_level"]).success.mean().unstack("test_level")
     grid.index = ["untrained" if lv == 0 else f"level {lv}" for lv in grid.index]
-    fig_b, ax = plt.subplots(figsize=(1.0 + 0.7 * grid.shape[1], 0.9 + 0.45 * grid.shape[0]))
+    fig_b, ax = plt.subplots(figsize=(max(6.0, 2.0 + 0.8 * grid.shape[1]), max(3.2, 1.4 + 0.5 * grid.shape[0])))
     sns.heatmap(100 * grid, annot=True, fmt=".0f", vmin=0, vmax=100, cmap="viridis", cbar_kws={"label": "success %"}, ax=ax)
+    ax.tick_params(axis="y", rotation=0)
     ax.set(xlabel="test level (held-out mazes)", ylabel="model trained up to",
-           title=f"(b) Success rate, greedy policy ({budget} budget, mean of {n} seeds)")
+           title=f"(b) Success of the greedy policy on held-out mazes\n({budget} budget, mean of {_seeds(n)})")
     fig_b.tight_layout()
     return fig_a, fig_b
 
@@ -94,10 +104,10 @@ def summary_text(data: dict[str, pd.DataFrame]) -> str:
     grid = (100 * success.groupby(["trained_up_to", "test_level"]).success.mean().unstack("test_level")).round(1)
     levels = curriculum.groupby("level").agg(updates=("updates", "mean"), passed=("passed", "sum"), train_success=("train_success", "mean"))
     return "\n".join([
-        f"Figure 4.2.2 ({r2.attrs.get('budget')} budget, {r2.attrs.get('n_seeds')} seeds)",
+        f"Figure 4.2.2 ({r2.attrs.get('budget')} budget, {_seeds(r2.attrs.get('n_seeds', 0))})",
         "(a) R² of V* from a linear fit on z (encoder) and X (executor), by the level trained up to (0 = untrained):",
         r2_table.to_string(),
-        f"dissertation ({reading['source']}): encoder ≈ {reading['encoder_r2']}, executor ≈ {reading['executor_r2']}",
+        f"dissertation: encoder ≈ {reading['encoder_r2']}, executor ≈ {reading['executor_r2']}; {reading['source']}",
         "(b) success % on held-out mazes; rows: trained up to level, columns: test level:",
         grid.to_string(),
         "curriculum: PPO updates per level (mean over seeds), seeds that passed the 95% threshold, training-maze success:",

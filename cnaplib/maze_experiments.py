@@ -35,25 +35,30 @@ from .experiments import EXPERIMENTS, Experiment, RunSpec
 from .threads import torch_threads
 
 AGENT = "xlvin-r"
-"""section 4.2.2 tests XLVIN-R; its executor was pretrained on MDPs with 8 actions, the maze's moves"""
+"""section 4.2.2 tests XLVIN-R; its executor was pretrained on MDPs with 8 actions, the maze's moves.
+Its Encoder here is convolutional (:class:`cnaplib.agents.ConvEncoder`), as the observation is an
+image: in our trial runs chapter 3's MLP on the flattened grid memorised its training mazes and
+solved few fresh ones. The full budget keeps one such run, ``xlvin-r-mlp-seed0``, to show it."""
 
 
 @dataclass
 class CurriculumConfig:
     """The maze curriculum of section 4.2.2 and the PPO budget of each level."""
 
-    levels: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8)
+    levels: tuple[int, ...] = (1, 2, 3, 4, 5, 6)
     """difficulty levels (shortest-path lengths), trained in this order"""
-    n_train: int = 200
+    n_train: int = 500
     """training mazes per level"""
     n_test: int = 100
     """held-out test mazes per level"""
     threshold: float = 0.95
     """advance once the greedy policy solves more than this fraction of the level's training mazes"""
-    max_updates: int = 300
+    max_updates: int = 150
     """PPO updates at most per level; then the curriculum advances anyway (recorded)"""
-    check_every: int = 5
+    check_every: int = 10
     """PPO updates between two success checks on the training mazes"""
+    check_mazes: int = 200
+    """training mazes a success check plays (the level's first ones): the 95% rule is judged on them"""
     n_envs: int = 8
     """parallel training environments"""
     steps_per_rollout: int = 64
@@ -74,7 +79,7 @@ class CurriculumConfig:
         self.levels = levels
         if not 0 < self.threshold < 1:
             raise ValueError(f"CurriculumConfig.threshold must lie in (0, 1), got {self.threshold!r}")
-        for name in ("n_train", "n_test", "max_updates", "check_every", "n_envs", "steps_per_rollout", "ppo_epochs", "depth", "r2_mazes"):
+        for name in ("n_train", "n_test", "max_updates", "check_every", "check_mazes", "n_envs", "steps_per_rollout", "ppo_epochs", "depth", "r2_mazes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"CurriculumConfig.{name} must be a positive integer, got {value!r}")
@@ -90,10 +95,18 @@ class CurriculumConfig:
 
 
 BUDGET_CONFIGS = {
-    "quick": CurriculumConfig(levels=(1, 2, 3), n_train=40, n_test=20, max_updates=20, r2_mazes=10),
+    "quick": CurriculumConfig(levels=(1, 2), n_train=100, n_test=20, max_updates=10, check_every=5, check_mazes=50, r2_mazes=10),
     "full": CurriculumConfig(),
 }
 SEEDS = {"quick": (0,), "full": (0, 1, 2)}
+"""the dissertation does not say how many seeds Figure 4.2.2 used"""
+MLP_SEEDS = {"quick": (), "full": (0,)}
+"""runs with chapter 3's MLP encoder instead, for comparison (not in the figure)"""
+
+
+def run_name(encoder: str, seed: int) -> str:
+    """'xlvin-r-seed0' (the figure's convolutional runs) or 'xlvin-r-mlp-seed0'."""
+    return f"{AGENT}-seed{seed}" if encoder == "conv" else f"{AGENT}-{encoder}-seed{seed}"
 
 
 def maze_sets(config: CurriculumConfig) -> tuple[dict[int, list[Maze]], dict[int, list[Maze]]]:
@@ -144,7 +157,7 @@ class LevelRecord:
     updates: int
     """PPO updates spent at this level"""
     train_success: float
-    """greedy success on the level's training mazes when the curriculum moved on"""
+    """greedy success on the level's (checked) training mazes when the curriculum moved on"""
     passed: bool
     """whether that beat the threshold (else the update budget ran out)"""
     seconds: float
@@ -166,7 +179,8 @@ def train_curriculum(agent, train: dict[int, list[Maze]], config: CurriculumConf
         envs = make_vector_env(MAZE_ENV_ID, config.n_envs, mazes=train[level])  # SAME_STEP autoreset
         obs, _ = envs.reset(seed=seed * 10_000 + level * 100)
         log, updates = EpisodeLog(config.n_envs), 0
-        curve = [success_rate(agent, train[level])]
+        checked = train[level][: config.check_mazes]
+        curve = [success_rate(agent, checked)]
         while curve[-1] <= config.threshold and updates < config.max_updates:
             rollout, obs = collect_rollout(agent, envs, obs, log, steps=config.steps_per_rollout)
             batch = make_batch(rollout, ppo_config)
@@ -174,7 +188,7 @@ def train_curriculum(agent, train: dict[int, list[Maze]], config: CurriculumConf
             ppo_update(agent, optimizer, batch, ppo_config, generator=generator)
             updates += 1
             if updates % config.check_every == 0 or updates == config.max_updates:
-                curve.append(success_rate(agent, train[level]))
+                curve.append(success_rate(agent, checked))
         envs.close()
         records.append(LevelRecord(level, updates, curve[-1], curve[-1] > config.threshold,
                                    time.perf_counter() - start, curve))
@@ -233,16 +247,18 @@ def _runs(budget: str) -> list[RunSpec]:
     from .weights import pretrained_info
 
     config = BUDGET_CONFIGS[budget]
+    seeds = [("conv", seed) for seed in SEEDS[budget]] + [("mlp", seed) for seed in MLP_SEEDS[budget]]
     return [
-        RunSpec("figure-4.2.2", f"{AGENT}-seed{seed}", {
+        RunSpec("figure-4.2.2", run_name(encoder, seed), {
             "agent": AGENT,
+            "encoder": encoder,  # "conv": cnaplib.agents.ConvEncoder on the (3, H, W) grid; "mlp": flattened
             "seed": seed,
             "curriculum": dataclasses.asdict(config),
             "ppo": dataclasses.asdict(config.ppo()),
             "executor": AGENTS[AGENT],
             "executor_sha256": pretrained_info(AGENTS[AGENT])["sha256"],
         })
-        for seed in SEEDS[budget]
+        for encoder, seed in seeds
     ]
 
 
@@ -254,7 +270,8 @@ def _execute(run: RunSpec) -> dict:
     train, test = maze_sets(config)
     h, w = train[config.levels[0]][0].shape
     torch.manual_seed(p["seed"])
-    agent = make_agent(p["agent"], 3 * h * w, 8, depth=config.depth, seed=p["seed"])
+    shape = (3, h, w) if p["encoder"] == "conv" else None
+    agent = make_agent(p["agent"], 3 * h * w, 8, depth=config.depth, seed=p["seed"], encoder_shape=shape)
     fit_mazes = [m for level in config.levels for m in train[level][: config.r2_mazes]]
     score_mazes = [m for level in config.levels for m in test[level][: config.r2_mazes]]
     with torch_threads(1):

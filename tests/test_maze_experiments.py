@@ -13,7 +13,7 @@ from cnaplib import maze_experiments as me
 from cnaplib.__main__ import main
 from cnaplib.agents import make_agent
 
-TINY = me.CurriculumConfig(levels=(1, 2), n_train=6, n_test=4, max_updates=2, check_every=1,
+TINY = me.CurriculumConfig(levels=(1, 2), n_train=6, n_test=4, max_updates=2, check_every=1, check_mazes=4,
                            n_envs=2, steps_per_rollout=8, ppo_epochs=1, r2_mazes=3)
 
 
@@ -61,7 +61,7 @@ def test_cell_dataset_covers_every_reachable_cell_but_the_goal():
 def test_curriculum_keeps_one_model_per_level_within_budget():
     train, _ = me.maze_sets(TINY)
     torch.manual_seed(0)
-    agent = make_agent(me.AGENT, 3 * 8 * 8, 8, seed=0)
+    agent = make_agent(me.AGENT, 3 * 8 * 8, 8, seed=0, encoder_shape=(3, 8, 8))
     before = {k: v.clone() for k, v in agent.state_dict().items()}
     records, snapshots = me.train_curriculum(agent, train, TINY, seed=0)
     assert [r.level for r in records] == list(TINY.levels) and len(snapshots) == len(TINY.levels)
