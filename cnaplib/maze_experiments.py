@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from .envs import MAZE_ENV_ID, Maze, generate_levels, make_vector_env, maze_values, play_mazes
 from .experiments import EXPERIMENTS, Experiment, RunSpec
