@@ -6,7 +6,9 @@ budget: CartPole one rollout of 24 steps in each of 15 environments (about the 1
 untrained policy), then 100 one-epoch updates; Acrobot and MountainCar 20 rollouts of one
 episode length (500 and 200 steps) in each of 5 environments, 5 epochs after each. The same
 hyperparameters (Table A.5.3), the same network widths, and the same 100 test episodes score both
-(our :func:`cnaplib.ppo.evaluate`, greedy).
+(our :func:`cnaplib.ppo.evaluate`, greedy). Beside the environments of Table 4.2.1, the check also
+runs on chapter 5's MountainCarContinuous with 10 force bins (20 rollouts of 999 steps in 5
+environments), where our baseline learns to sit still.
 
 Differences we could not remove: SB3 normalises advantages per minibatch (we do per batch), and
 its policy and value networks are separate MLPs (ours share an encoder).
@@ -21,13 +23,19 @@ import warnings
 import torch
 from torch import nn
 
+from .envs import DISCRETISED_MCC_ID
 from .experiments import EXPERIMENTS, Experiment, RunSpec
-from .xlvin_experiments import COLUMNS, EVAL_EPISODES, SEEDS, budget_overrides, env_spaces
+from .xlvin_experiments import COLUMNS as TABLE_4_2_1_COLUMNS
+from .xlvin_experiments import EVAL_EPISODES, SEEDS, budget_overrides, env_spaces
 
 IMPLEMENTATIONS = ("cnaplib", "stable-baselines3")
 """the rows of the comparison"""
 
-STEPS_PER_ROLLOUT = {"CartPole-v1": 24, "Acrobot-v1": 500, "MountainCar-v0": 200, "CartPole-v1-500": 24}
+MCC_COLUMN = "MountainCarContinuous-v0 (10 bins)"
+COLUMNS = {**TABLE_4_2_1_COLUMNS, MCC_COLUMN: (DISCRETISED_MCC_ID, {"n_bins": 10})}
+"""Table 4.2.1's environments, and chapter 5's discretised MountainCarContinuous (its PPO baseline)"""
+
+STEPS_PER_ROLLOUT = {"CartPole-v1": 24, "Acrobot-v1": 500, "MountainCar-v0": 200, "CartPole-v1-500": 24, MCC_COLUMN: 999}
 """steps per environment per rollout: the dissertation's episode budget, counted in steps"""
 
 
@@ -37,6 +45,8 @@ def reference_config(column: str, budget: str = "full"):
 
     env_id = COLUMNS[column][0]
     overrides = {"episodes_per_rollout": None, "steps_per_rollout": STEPS_PER_ROLLOUT[column]}
+    if column == MCC_COLUMN and budget == "quick":
+        overrides["n_rollouts"] = 2  # as table-4.3's quick budget
     return PPOConfig.dissertation(env_id, **overrides, **budget_overrides(budget, column))
 
 

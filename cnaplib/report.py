@@ -111,7 +111,7 @@ TABLES["ppo-reference"] = TableSpec(
     "ppo-reference",
     "ppo-reference",
     ("cnaplib", "stable-baselines3"),
-    TABLES["table-4.2.1"].columns,
+    (*TABLES["table-4.2.1"].columns, "MountainCarContinuous-v0 (10 bins)"),
     ("final",),
     _seed_runs,
     _per_seed,
