@@ -26,14 +26,12 @@ from cnaplib.envs.maze import (
     MazeEnv,
     MazeMDP,
     bfs_distances,
-    generate_levels,
-    generate_mazes,
     group_by_level,
-    load_vin_mazes,
     maze_mdp,
     maze_values,
     play_mazes,
 )
+from cnaplib.envs.maze_data import generate_levels, generate_mazes, load_vin_mazes
 from cnaplib.envs.continuous import (  # registers cnaplib/DiscretisedMountainCarContinuous-v0
     DISCRETISED_MCC_ID,
     DiscretisedMountainCarContinuousVectorEnv,
