@@ -98,8 +98,8 @@ BUDGET_CONFIGS = {
     "quick": CurriculumConfig(levels=(1, 2), n_train=100, n_test=20, max_updates=10, check_every=5, check_mazes=50, r2_mazes=10),
     "full": CurriculumConfig(),
 }
-SEEDS = {"quick": (0,), "full": (0, 1, 2)}
-"""the dissertation does not say how many seeds Figure 4.2.2 used"""
+SEEDS = {"quick": (0,), "full": (0, 1)}
+"""the dissertation does not say how many seeds Figure 4.2.2 used; two fit our CPU budget (22 min each here)"""
 MLP_SEEDS = {"quick": (), "full": (0,)}
 """runs with chapter 3's MLP encoder instead, for comparison (not in the figure)"""
 

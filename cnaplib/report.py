@@ -65,6 +65,8 @@ class TableSpec:
     """(results of a cell's runs, metric) -> one value per item; mean and std are taken over them"""
     items: str = "test graphs"
     """what n counts, for the printed table"""
+    decimals: int | None = None
+    """decimals of our numbers, if not the metric's default (Table 4.3's rewards lie near 0)"""
 
 
 def _family_size_run(row: str, column: str, budget: str) -> list[str]:
@@ -141,7 +143,7 @@ def _cnap_runs(row: str, column: str, budget: str) -> list[str]:
 for _name in ("table-4.3.1", "table-4.3.2", "table-4.3.3"):
     TABLES[_name] = TableSpec(
         _name, "table-4.3", PAPER_TABLES[_name].rows, PAPER_TABLES[_name].columns,
-        ("best-during-training", "final"), _cnap_runs, _per_seed, items="seeds",
+        ("best-during-training", "final"), _cnap_runs, _per_seed, items="seeds", decimals=2,
     )
 """every report table, by name"""
 
@@ -224,9 +226,10 @@ def side_by_side(df: pd.DataFrame) -> pd.DataFrame:
     metrics = list(dict.fromkeys(df["metric"]))
     rows = list(dict.fromkeys(df["row"]))
     published = set(df.loc[df["paper_mean"].notna(), "metric"])
+    decimals = TABLES[name].decimals if name in TABLES else None
     cells = {}
     for line in df.itertuples(index=False):
-        d = _DECIMALS.get(line.metric, 2)
+        d = _DECIMALS.get(line.metric, 2) if decimals is None else decimals
         text = _pm(line.ours_mean, line.ours_std, d)
         if line.metric in published:
             text += f" | {_pm(line.paper_mean, line.paper_std, d, exact=True)}"
