@@ -5,7 +5,9 @@ settings (the dissertation's 5 environments and 5 epochs of minibatch 128; no ev
     python benchmarks/cnap_throughput.py [--rollouts 3] [--steps 200] [--repeats 1]
 
 Each contender trains for ``rollouts`` rollouts of ``steps`` steps in every environment; the rate
-is training env steps per second of wall time (rollouts and PPO updates together).
+is training env steps per second of wall time (rollouts and PPO updates together). Also measured:
+one forward pass of the policy on 100 observations, what each step of a 100-episode evaluation
+costs (an evaluation is 999 of them unless the flag is reached).
 """
 
 import argparse
@@ -19,7 +21,7 @@ from cnaplib.agents import make_agent
 from cnaplib.envs import DISCRETISED_MCC_ID
 from cnaplib.experiments import RESULTS_DIR
 from cnaplib.io import atomic_write_json
-from cnaplib.ppo import PPOConfig, train
+from cnaplib.ppo import PPOConfig, torch_threads, train
 
 N_BINS = 10
 
@@ -51,10 +53,22 @@ def main():
         "CNAP-R 2 steps": ours("xlvin-r", 2),
         "CNAP-R 3 steps": ours("xlvin-r", 3),
     }
-    rates = {}
-    for name, fn in contenders.items():
+    def forward_ms(name, depth, n=100):
+        agent = make_agent(name, 2, N_BINS, depth=depth, seed=0)
+        obs = torch.zeros(n, 2).uniform_(-0.5, 0.05)
+        with torch.no_grad(), torch_threads(1):
+            agent.policy_and_value(obs)
+            repeats = 3 if depth == 3 else 20
+            start = time.perf_counter()
+            for _ in range(repeats):
+                agent.policy_and_value(obs)
+        return 1000 * (time.perf_counter() - start) / repeats
+
+    rates, forward = {}, {}
+    for (name, fn), (agent, depth) in zip(contenders.items(), [("ppo", 1), ("xlvin-r", 1), ("xlvin-r", 2), ("xlvin-r", 3)]):
         rates[name] = max(fn() for _ in range(args.repeats))
-        print(f"  {name:20s} {rates[name]:9.0f} env steps/s", flush=True)
+        forward[name] = min(forward_ms(agent, depth) for _ in range(args.repeats))
+        print(f"  {name:20s} {rates[name]:9.0f} env steps/s; policy on 100 observations {forward[name]:7.1f} ms", flush=True)
     ppo = rates["PPO (discretised)"]
     steps = config.n_envs * config.n_rollouts * config.steps_per_rollout
     print(f"{DISCRETISED_MCC_ID} ({N_BINS} bins), {steps} training steps: 5 envs x {args.steps} steps x "
@@ -69,6 +83,7 @@ def main():
                      "ppo_epochs": config.ppo_epochs, "minibatch_size": config.minibatch_size,
                      "torch_threads": 1, "repeats": args.repeats},
         "env_steps_per_second": rates,
+        "forward_ms_100_obs": forward,
         "library_version": __version__,
         "torch_version": torch.__version__,
         "platform": platform.platform(),
