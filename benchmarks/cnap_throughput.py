@@ -11,16 +11,14 @@ costs (an evaluation is 999 of them unless the flag is reached).
 """
 
 import argparse
-import platform
 import time
 
 import torch
+from record import write_benchmark  # benchmarks/record.py
 
-from cnaplib import __version__
 from cnaplib.agents import make_agent
 from cnaplib.envs import DISCRETISED_MCC_ID
 from cnaplib.experiments import RESULTS_DIR
-from cnaplib.io import atomic_write_json
 from cnaplib.ppo import PPOConfig, torch_threads, train
 
 N_BINS = 10
@@ -76,19 +74,12 @@ def main():
     for depth in (1, 2, 3):
         name = f"CNAP-R {depth} step" + ("s" if depth > 1 else "")
         print(f"  {name} cost per step: {ppo / rates[name]:6.1f}x the baseline's (tree of {sum(N_BINS**d for d in range(depth + 1))} nodes)")
-    atomic_write_json(args.out, {
-        "command": "python benchmarks/cnap_throughput.py",
-        "settings": {"env": DISCRETISED_MCC_ID, "n_bins": N_BINS, "n_envs": config.n_envs,
-                     "steps_per_rollout": config.steps_per_rollout, "n_rollouts": config.n_rollouts,
-                     "ppo_epochs": config.ppo_epochs, "minibatch_size": config.minibatch_size,
-                     "torch_threads": 1, "repeats": args.repeats},
-        "env_steps_per_second": rates,
-        "forward_ms_100_obs": forward,
-        "library_version": __version__,
-        "torch_version": torch.__version__,
-        "platform": platform.platform(),
-    })
-    print(f"written to {args.out}")
+    settings = {"env": DISCRETISED_MCC_ID, "n_bins": N_BINS, "n_envs": config.n_envs,
+                "steps_per_rollout": config.steps_per_rollout, "n_rollouts": config.n_rollouts,
+                "ppo_epochs": config.ppo_epochs, "minibatch_size": config.minibatch_size,
+                "torch_threads": 1, "repeats": args.repeats}
+    write_benchmark(args.out, "python benchmarks/cnap_throughput.py", settings,
+                    env_steps_per_second=rates, forward_ms_100_obs=forward)
 
 
 if __name__ == "__main__":

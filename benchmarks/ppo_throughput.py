@@ -5,16 +5,13 @@ depth 1 and 2, and Stable-Baselines3's PPO, all at equal settings (no evaluation
 """
 
 import argparse
-import platform
 import time
 
 import torch
-
-from cnaplib import __version__
-from cnaplib.experiments import RESULTS_DIR
-from cnaplib.io import atomic_write_json
+from record import write_benchmark  # benchmarks/record.py
 
 from cnaplib.agents import make_agent
+from cnaplib.experiments import RESULTS_DIR
 from cnaplib.ppo import PPOConfig, torch_threads, train
 from cnaplib.reference_ppo import train_sb3
 
@@ -60,17 +57,10 @@ def main():
     print(f"  ours / Stable-Baselines3:      {ppo / ref:5.2f}x the steps per second")
     for depth in (1, 2):
         print(f"  XLVIN-R depth {depth} cost per step: {ppo / rates[f'XLVIN-R depth {depth}']:5.2f}x our PPO's")
-    atomic_write_json(args.out, {
-        "command": "python benchmarks/ppo_throughput.py",
-        "settings": {"env": "CartPole-v1", "n_envs": config.n_envs, "steps_per_rollout": config.steps_per_rollout,
-                     "n_rollouts": config.n_rollouts, "ppo_epochs": config.ppo_epochs,
-                     "minibatch_size": config.minibatch_size, "torch_threads": 1, "repeats": args.repeats},
-        "env_steps_per_second": rates,
-        "library_version": __version__,
-        "torch_version": torch.__version__,
-        "platform": platform.platform(),
-    })
-    print(f"written to {args.out}")
+    settings = {"env": "CartPole-v1", "n_envs": config.n_envs, "steps_per_rollout": config.steps_per_rollout,
+                "n_rollouts": config.n_rollouts, "ppo_epochs": config.ppo_epochs,
+                "minibatch_size": config.minibatch_size, "torch_threads": 1, "repeats": args.repeats}
+    write_benchmark(args.out, "python benchmarks/ppo_throughput.py", settings, env_steps_per_second=rates)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import torch
 
 from .envs import DISCRETISED_MCC_ID
 from .experiments import EXPERIMENTS, Experiment, RunSpec
@@ -96,35 +95,13 @@ def _runs(budget: str) -> list[RunSpec]:
 
 
 def _execute(run: RunSpec) -> dict:
-    from .agents import make_agent
-    from .ppo import PPOConfig, train
-    from .xlvin_experiments import env_spaces
+    from .xlvin_experiments import train_and_record
 
     p = run.params
-    obs_dim, nvec = env_spaces(p["env_id"], p["env_kwargs"])
-    torch.manual_seed(p["seed"])
-    agent = make_agent(AGENT_OF[p["agent"]], obs_dim, nvec, depth=p["depth"], seed=p["seed"])
-    result = train(
-        agent,
-        p["env_id"],
-        PPOConfig(**p["ppo"]),
-        seed=p["seed"],
-        eval_every_update=True,
-        eval_episodes=p["eval_episodes"],
-        eval_greedy=p["eval_greedy"],
-        progress=False,
-        env_kwargs=p["env_kwargs"],
-    )
-    record = result.to_dict()
-    record.pop("losses")
+    record, result = train_and_record(AGENT_OF[p["agent"]], p, eval_greedy=p["eval_greedy"])
     returns = np.asarray(result.episode_returns)
-    return {
-        "train": record,
-        "best-during-training": result.best,
-        "final": result.final,
-        "training_goals": int((returns > 0).sum()),  # an episode that reaches the flag returns > 0
-        "n_parameters": sum(q.numel() for q in agent.parameters() if q.requires_grad),
-    }
+    # An episode that reaches the flag returns > 0: +100 against at most 99.9 of action cost.
+    return {**record, "training_goals": int((returns > 0).sum())}
 
 
 EXPERIMENTS["table-4.3"] = Experiment(

@@ -201,19 +201,29 @@ def train_curriculum(agent, train: dict[int, list[Maze]], config: CurriculumConf
 # --------------------------------------------------------------------------------------------
 
 
-def cell_dataset(agent, mazes: list[Maze], gamma: float = 0.99) -> dict[str, np.ndarray]:
-    """``z``, ``X`` and ``V*`` of the agent at every cell of every maze from which the goal can be
-    reached, goal excluded: the states an episode can visit (walled-off roads cannot be)."""
+def maze_cells(mazes: list[Maze], gamma: float = 0.99) -> dict[str, np.ndarray]:
+    """The observation and ``V*`` of every cell of every maze from which the goal can be reached,
+    goal excluded: the states an episode can visit (walled-off roads cannot be). The same for
+    every agent, so computed once per set of mazes."""
     obs, values = [], []
     for maze in mazes:
         v = maze_values(maze, gamma)
         for cell in map(tuple, np.argwhere(maze.goal_distances > 0)):
             obs.append(maze.to_observation(cell))
             values.append(v[cell])
-    with torch.no_grad():
-        z = agent.encoder(torch.as_tensor(np.stack(obs)))
-        x = agent.plan(z)
-    return {"z": z.numpy(), "X": x.numpy(), "v": np.asarray(values)}
+    return {"obs": np.stack(obs), "v": np.asarray(values)}
+
+
+@torch.no_grad()
+def embed_cells(agent, cells: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``z`` (Encoder) and ``X`` (Executor) of the agent at the cells of :func:`maze_cells`, with their ``V*``."""
+    z = agent.encoder(torch.as_tensor(cells["obs"]))
+    return {"z": z.numpy(), "X": agent.plan(z).numpy(), "v": cells["v"]}
+
+
+def cell_dataset(agent, mazes: list[Maze], gamma: float = 0.99) -> dict[str, np.ndarray]:
+    """``z``, ``X`` and ``V*`` of the agent at every reachable cell of every maze (see :func:`maze_cells`)."""
+    return embed_cells(agent, maze_cells(mazes, gamma))
 
 
 def linear_r2(features_fit, target_fit, features_score, target_score) -> float:
@@ -226,9 +236,10 @@ def linear_r2(features_fit, target_fit, features_score, target_score) -> float:
     return float(1 - residual / total)
 
 
-def r2_scores(agent, fit_mazes: list[Maze], score_mazes: list[Maze], gamma: float = 0.99) -> dict[str, float]:
-    """R-squared of V* from z (Encoder) and from X (Executor): held-out, and in-sample on the fitting cells."""
-    fit, score = cell_dataset(agent, fit_mazes, gamma), cell_dataset(agent, score_mazes, gamma)
+def r2_scores(agent, fit_cells: dict[str, np.ndarray], score_cells: dict[str, np.ndarray]) -> dict[str, float]:
+    """R-squared of V* from z (Encoder) and from X (Executor), fitted on ``fit_cells`` and scored on
+    ``score_cells`` (both from :func:`maze_cells`): held-out, and in-sample on the fitting cells."""
+    fit, score = embed_cells(agent, fit_cells), embed_cells(agent, score_cells)
     out = {}
     for name, key in (("encoder", "z"), ("executor", "X")):
         out[name] = linear_r2(fit[key], fit["v"], score[key], score["v"])
@@ -272,8 +283,8 @@ def _execute(run: RunSpec) -> dict:
     torch.manual_seed(p["seed"])
     shape = (3, h, w) if p["encoder"] == "conv" else None
     agent = make_agent(p["agent"], 3 * h * w, 8, depth=config.depth, seed=p["seed"], encoder_shape=shape)
-    fit_mazes = [m for level in config.levels for m in train[level][: config.r2_mazes]]
-    score_mazes = [m for level in config.levels for m in test[level][: config.r2_mazes]]
+    fit_cells = maze_cells([m for level in config.levels for m in train[level][: config.r2_mazes]])
+    score_cells = maze_cells([m for level in config.levels for m in test[level][: config.r2_mazes]])
     with torch_threads(1):
         models = [("untrained", 0, copy.deepcopy(agent.state_dict()))]
         records, snapshots = train_curriculum(agent, train, config, seed=p["seed"])
@@ -285,7 +296,7 @@ def _execute(run: RunSpec) -> dict:
             analysis.append({
                 "model": name,
                 "trained_up_to": level,
-                "r2": r2_scores(agent, fit_mazes, score_mazes),
+                "r2": r2_scores(agent, fit_cells, score_cells),
                 "test_success": {str(lv): success_rate(agent, test[lv]) for lv in config.levels},
             })
     return {

@@ -89,14 +89,18 @@ def env_spaces(env_id: str, env_kwargs: dict) -> tuple[int, tuple[int, ...]]:
         env.close()
 
 
-def _execute(run: RunSpec) -> dict:
+def train_and_record(agent_name: str, p: dict, *, eval_greedy: bool = True) -> tuple[dict, object]:
+    """Train agent ``agent_name`` as run parameters ``p`` say, evaluating after every update.
+
+    Returns the run's result record (training curves, both protocols, parameter count) and the
+    :class:`cnaplib.ppo.TrainResult`, for experiments that record more.
+    """
     from .agents import make_agent
     from .ppo import PPOConfig, train
 
-    p = run.params
     obs_dim, nvec = env_spaces(p["env_id"], p["env_kwargs"])
     torch.manual_seed(p["seed"])
-    agent = make_agent(p["agent"], obs_dim, nvec, depth=p["depth"], seed=p["seed"])
+    agent = make_agent(agent_name, obs_dim, nvec, depth=p["depth"], seed=p["seed"])
     result = train(
         agent,
         p["env_id"],
@@ -104,6 +108,7 @@ def _execute(run: RunSpec) -> dict:
         seed=p["seed"],
         eval_every_update=True,
         eval_episodes=p["eval_episodes"],
+        eval_greedy=eval_greedy,
         progress=False,
         env_kwargs=p["env_kwargs"],
     )
@@ -114,7 +119,11 @@ def _execute(run: RunSpec) -> dict:
         "best-during-training": result.best,
         "final": result.final,
         "n_parameters": sum(q.numel() for q in agent.parameters() if q.requires_grad),
-    }
+    }, result
+
+
+def _execute(run: RunSpec) -> dict:
+    return train_and_record(run.params["agent"], run.params)[0]
 
 
 EXPERIMENTS["table-4.2.1"] = Experiment(

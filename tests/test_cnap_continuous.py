@@ -12,6 +12,7 @@ import torch
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
+from batched_check import assert_batched_matches_gymnasium
 from cnaplib import cnap_experiments, experiments, report
 from cnaplib.agents import MAX_TREE_WIDTH, XLVIN, action_nvec, make_agent
 from cnaplib.envs import (
@@ -38,21 +39,8 @@ def test_batched_env_equals_gymnasium_step_by_step(n_bins):
     batched = make_vector_env(DISCRETISED_MCC_ID, n, vectorization_mode="vector_entry_point",
                               autoreset_mode=None, n_bins=n_bins, max_episode_steps=limit)
     envs = [make_env(DISCRETISED_MCC_ID, n_bins=n_bins, max_episode_steps=limit) for _ in range(n)]
-    obs, _ = batched.reset(seed=5)
-    assert np.array_equal(obs, np.stack([e.reset(seed=5 + i)[0] for i, e in enumerate(envs)]))
-    prev_done, goals, timeouts = np.zeros(n, dtype=bool), 0, 0
-    for _ in range(700):
-        actions = np.where(rng.random(n) < 0.3, rng.integers(0, n_bins, n), push_with_velocity(obs, n_bins))
-        obs, reward, terminated, truncated, _ = batched.step(actions)
-        for i, env in enumerate(envs):
-            if prev_done[i]:  # NEXT_STEP: this step only starts the next episode
-                expected = (env.reset()[0], 0.0, False, False)
-            else:
-                expected = env.step(int(actions[i]))[:4]
-            assert np.array_equal(obs[i], expected[0])  # bit for bit, float32
-            assert (reward[i], terminated[i], truncated[i]) == expected[1:]
-        prev_done = terminated | truncated
-        goals, timeouts = goals + terminated.sum(), timeouts + truncated.sum()
+    goals, timeouts = assert_batched_matches_gymnasium(batched, envs, lambda obs: push_with_velocity(obs, n_bins),
+                                                       seed=5, steps=700, rng=rng, n_actions=n_bins, explore=0.3)
     assert goals >= 3 and timeouts >= 1
 
 

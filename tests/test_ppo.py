@@ -9,6 +9,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical, Independent
 
+from batched_check import assert_batched_matches_gymnasium
 from cnaplib.envs import DISSERTATION_ENV_KWARGS, make_env, make_vector_env, max_episode_steps
 from cnaplib.ppo import (
     EpisodeLog,
@@ -353,21 +354,8 @@ def test_batched_env_equals_gymnasium_step_by_step(env_id):
     batched = make_vector_env(env_id, n, vectorization_mode="vector_entry_point",
                               autoreset_mode=None)
     envs = [make_env(env_id) for _ in range(n)]
-    obs, _ = batched.reset(seed=11)
-    assert np.array_equal(obs, np.stack([e.reset(seed=11 + i)[0] for i, e in enumerate(envs)]))
-    prev_done, episodes = np.zeros(n, dtype=bool), 0
-    for _ in range(300):
-        actions = np.where(rng.random(n) < 0.2, rng.integers(0, 3, n), HEURISTICS[env_id](obs))
-        obs, reward, terminated, truncated, _ = batched.step(actions)
-        for i, env in enumerate(envs):
-            if prev_done[i]:  # NEXT_STEP: this step only starts the next episode
-                expected = (env.reset()[0], 0.0, False, False)
-            else:
-                expected = env.step(int(actions[i]))[:4]
-            assert np.array_equal(obs[i], expected[0])
-            assert (reward[i], terminated[i], truncated[i]) == expected[1:]
-        prev_done = terminated | truncated
-        episodes += terminated.sum()
+    episodes, _ = assert_batched_matches_gymnasium(batched, envs, HEURISTICS[env_id], seed=11, steps=300,
+                                                   rng=rng, n_actions=3, explore=0.2)
     assert episodes >= n  # the comparison covered goals reached and autoresets
 
 

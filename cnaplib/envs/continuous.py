@@ -67,21 +67,24 @@ class DiscretisedMountainCarContinuousVectorEnv(_BatchedClassicEnv):
             return np.where(fresh, x, x.astype(_F32).astype(np.float64))
 
         def f32_all(x):  # round where it is float32 on every step (a float32 operand)
-            return x.astype(_F32).astype(np.float64)
+            return np.asarray(x).astype(_F32).astype(np.float64)
+
+        def limit(x: float):  # a constant compared in float32, except on the first step
+            return np.where(fresh, x, float(_F32(x)))
 
         position, velocity = state.T.astype(np.float64)
         force = self.forces[actions]
         # velocity += force * power - 0.0025 * cos(3 * position): the force is float32, so is the
         # difference; 3 * position is float32 unless position is still float64.
-        accel = f32_all(f32_all(force * f32_all(np.float64(0.0015))) - f32_all(0.0025 * np.cos(f32(3 * position))))
+        accel = f32_all(f32_all(force * f32_all(0.0015)) - f32_all(0.0025 * np.cos(f32(3 * position))))
         velocity = f32(velocity + accel)
-        max_speed = f32(np.full_like(velocity, 0.07))
+        max_speed = limit(0.07)
         velocity = np.clip(velocity, -max_speed, max_speed)
         position = f32(position + velocity)
-        low, high = f32(np.full_like(position, -1.2)), f32(np.full_like(position, 0.6))
-        position = np.clip(position, low, high)
+        low = limit(-1.2)
+        position = np.clip(position, low, limit(0.6))
         velocity[(position == low) & (velocity < 0)] = 0.0
-        terminated = (position >= f32(np.full_like(position, 0.45))) & (velocity >= 0)
+        terminated = (position >= limit(0.45)) & (velocity >= 0)
         reward = np.where(terminated, 100.0, 0.0) - force**2 * 0.1
         new_state = np.stack([position, velocity], axis=1).astype(_F32).astype(np.float64)
         return new_state, reward, terminated
