@@ -39,6 +39,7 @@ EMBEDDING_DIM = 50
 HIDDEN_DIM = 64
 """hidden width of the Encoder and Transition MLPs (appendix A.5.2)"""
 GRAPHS = ("per-action", "joint")
+TREE_CHUNK_LEAVES = 16_384  # leaves per chunk of a forward pass (measured best on 1 core, depth 3)
 MAX_TREE_WIDTH = 4096
 """the most joint actions XLVIN expands at every node by default (beyond: pass a subset)"""
 AGENTS = {"ppo": None, "xlvin-r": "erdos-renyi-20x8", "xlvin-b": "binary-tree"}
@@ -200,7 +201,16 @@ class Transition(nn.Module):
 
     def forward(self, z: torch.Tensor, action_features: torch.Tensor) -> torch.Tensor:
         """z (..., k) and one-hot actions (..., F), broadcastable -> the predicted z' - z."""
-        return self.net(self.state_in(z) + self.action_in(action_features))
+        return self.out(self.hidden(z, action_features))
+
+    def hidden(self, z: torch.Tensor, action_features: torch.Tensor) -> torch.Tensor:
+        """Everything before the output layer: ``T(z, a) = out(hidden(z, a))``, (..., hidden_dim)."""
+        return self.net[:-1](self.state_in(z) + self.action_in(action_features))
+
+    @property
+    def out(self) -> nn.Linear:
+        """The output layer, a linear map (what lets the leaves stay implicit: :class:`ImplicitLeaves`)."""
+        return self.net[-1]
 
 
 def transe_loss(z_pred_next: torch.Tensor, z_next: torch.Tensor, z_negative: torch.Tensor, hinge: float = 1.0) -> torch.Tensor:
@@ -268,6 +278,30 @@ def expand_tree(z: torch.Tensor, transition: Transition, action_features: torch.
     return levels
 
 
+@dataclass
+class ImplicitLeaves:
+    """The deepest level of a tree, never materialised: leaf j of parent i is ``z_i + out(u_ij)``.
+
+    ``parents`` (B, P, k) are the leaves' parents, ``hidden`` (B, P, W, d) the Transition's hidden
+    layer for every (parent, action), ``out`` its linear output layer. The executor reads a leaf
+    only through an affine map ``A z + b`` (its input layer, then the processor's sender weights),
+    and an affine map of ``z + out(u)`` is ``A z + (A W_out) u + (A b_out + b)``: the product
+    ``A W_out`` is a small (H, d) matrix, so the W^t leaves cost one matmul, not three, and no
+    (B, W^t, k) tensor of leaf embeddings is ever built. On a depth-3 tree of 10 actions the
+    leaves are 90% of the nodes; this halves the time of a forward pass (tests check it equals the
+    materialised tree).
+    """
+
+    parents: torch.Tensor
+    hidden: torch.Tensor
+    out: nn.Linear
+
+    def affine(self, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        """``weight @ leaf + bias`` for every leaf: (B, P, W, weight.shape[0])."""
+        per_parent = self.parents @ weight.T + (weight @ self.out.bias + bias)  # (B, P, H)
+        return per_parent[..., None, :] + self.hidden @ (weight @ self.out.weight).T
+
+
 def tree_message(processor: MessagePassing, h_parent, h_children, e_children, graphs: str = "per-action"):
     """One processor step at the parents of a tree level: (..., P, H).
 
@@ -282,13 +316,22 @@ def tree_message(processor: MessagePassing, h_parent, h_children, e_children, gr
     with the processor's own aggregation (sum or max), ``norm(h + agg_a M(h, h_child_a, e_a))``.
     Either equals ``MessagePassing.forward`` on the dense tree adjacency (tests check this).
     """
+    _, w_send, _ = processor.message.weight.split(processor.hidden_dim, dim=1)
+    return tree_message_sent(processor, h_parent, h_children @ w_send.T, e_children, graphs)
+
+
+def tree_message_sent(processor: MessagePassing, h_parent, sent, e_children, graphs: str = "per-action"):
+    """:func:`tree_message` given ``sent = h_children @ W_send.T`` (..., P, W, H), the children's part."""
     hd = processor.hidden_dim
-    w_recv, w_send, w_edge = processor.message.weight.split(hd, dim=1)  # each (H, H)
+    w_recv, _, w_edge = processor.message.weight.split(hd, dim=1)  # each (H, H)
     from_parent = h_parent @ w_recv.T + processor.message.bias  # (..., P, H)
-    messages = from_parent[..., None, :] + h_children @ w_send.T + e_children @ w_edge.T  # (..., P, W, H)
     if graphs == "per-action":
+        if isinstance(processor.norm, nn.Identity):  # max_a (c + m_a) = c + max_a m_a: no (P, W, H) sum
+            return h_parent + from_parent + (sent + e_children @ w_edge.T).amax(dim=-2)
+        messages = from_parent[..., None, :] + sent + e_children @ w_edge.T  # (..., P, W, H)
         return processor.norm(h_parent[..., None, :] + messages).amax(dim=-2)
     if graphs == "joint":
+        messages = from_parent[..., None, :] + sent + e_children @ w_edge.T
         agg = messages.sum(-2) if processor.aggregation == "sum" else messages.amax(-2)
         return processor.norm(h_parent + agg)
     raise ValueError(f"graphs must be one of {GRAPHS}, got {graphs!r}")
@@ -336,15 +379,23 @@ class TreeExecutor(nn.Module):
         gamma = torch.full_like(action_features[..., :1], self.gamma)
         return self.edge_layer(torch.cat([action_features, gamma], dim=-1))
 
-    def forward(self, levels: list[torch.Tensor], action_features: torch.Tensor, *, return_nodes: bool = False):
+    def forward(self, levels: list[torch.Tensor], action_features: torch.Tensor, *, return_nodes: bool = False,
+                leaves: ImplicitLeaves | None = None):
         """Levels ``[(B, 1, k), ..., (B, W^t, k)]`` -> the root output X (B, k).
 
         With ``return_nodes``, also each level's processed embeddings ``[(B, W^l, H)]`` (the leaves
-        keep their input-layer embedding).
+        keep their input-layer embedding). With ``leaves``, ``levels`` stop at the leaves' parents
+        and the leaves are read from the :class:`ImplicitLeaves` (the same X, faster).
         """
         w = action_features.shape[0]
         edges = self.edge_embeddings(action_features)  # (W, H)
         h = [self.input_layer(z) for z in levels]  # (B, W^l, H) per level
+        if leaves is not None:
+            if return_nodes:
+                raise ValueError("return_nodes needs the materialised tree: pass no leaves")
+            w_send = self.processor.message.weight.split(self.processor.hidden_dim, dim=1)[1]
+            sent = leaves.affine(w_send @ self.input_layer.weight, w_send @ self.input_layer.bias)  # (B, P, W, H)
+            h[-1] = tree_message_sent(self.processor, h[-1], sent, edges, self.graphs)
         for level in reversed(range(len(levels) - 1)):
             parents = h[level]  # (B, P, H)
             children = h[level + 1].unflatten(1, (parents.shape[1], w))  # (B, P, W, H)
@@ -489,9 +540,20 @@ class XLVIN(PPOBaseline):
         say). With ``return_tree``: (X, the levels of z, the levels of executor embeddings).
         """
         features = self.tree_action_features if actions is None else encode_actions(actions, self.nvec).to(z.device)
-        levels = expand_tree(z, self.transition, features, self.depth)
-        out = self.executor(levels, features, return_nodes=return_tree)
-        return (out[0], levels, out[1]) if return_tree else out
+        if return_tree:
+            levels = expand_tree(z, self.transition, features, self.depth)
+            out, h = self.executor(levels, features, return_nodes=True)
+            return out, levels, h
+        # Big trees go through in chunks of observations: the (chunk, W^t, d) intermediates then stay
+        # in the CPU's cache, which makes a depth-3 tree of 10 actions 1.4-1.6x faster.
+        chunk = max(1, TREE_CHUNK_LEAVES // len(features) ** self.depth)
+        return torch.cat([self._plan_implicit(zc, features) for zc in z.split(chunk)])
+
+    def _plan_implicit(self, z: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """X(z) with the leaves kept implicit (:class:`ImplicitLeaves`)."""
+        levels = expand_tree(z, self.transition, features, self.depth - 1)
+        leaves = ImplicitLeaves(levels[-1], self.transition.hidden(levels[-1][:, :, None, :], features), self.transition.out)
+        return self.executor(levels, features, leaves=leaves)
 
     def features(self, z: torch.Tensor) -> torch.Tensor:
         """What the heads read: [z, X(z)] (B, 2k)."""

@@ -247,6 +247,41 @@ def test_tree_executor_equals_message_passing_on_the_dense_tree(graphs, aggregat
         torch.testing.assert_close(tree(levels, actions), dense_tree_executor(tree, levels, actions, width, depth), rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("graphs", ["per-action", "joint"])
+@pytest.mark.parametrize("aggregation", ["sum", "max"])
+@pytest.mark.parametrize("layernorm", [False, True])
+@pytest.mark.parametrize("depth", [1, 3])
+def test_implicit_leaves_give_the_materialised_tree(depth, layernorm, aggregation, graphs):
+    """The fast path (leaves never built, batch in chunks) equals the tree built node by node:
+    the root's X and the gradient of every parameter."""
+    agent = XLVIN(4, [3, 2], depth=depth, executor=random_executor(layernorm, aggregation, hidden_dim=5), graphs=graphs, seed=0)
+    z = torch.randn(7, agent.encoder.net[-1].out_features)
+
+    def root_and_grads(fast):
+        agent.zero_grad()
+        x = agent.plan(z) if fast else agent.plan(z, return_tree=True)[0]
+        (x * torch.linspace(-1, 1, x.shape[-1])).sum().backward()
+        return x.detach(), {n: p.grad.clone() for n, p in agent.named_parameters() if p.grad is not None}
+
+    x_fast, g_fast = root_and_grads(True)
+    x_tree, g_tree = root_and_grads(False)
+    torch.testing.assert_close(x_fast, x_tree, rtol=1e-5, atol=1e-6)
+    assert g_fast.keys() == g_tree.keys() and "transition.net.4.weight" in g_fast
+    for name in g_tree:
+        torch.testing.assert_close(g_fast[name], g_tree[name], rtol=1e-4, atol=1e-5, msg=lambda m: f"{name}: {m}")
+
+
+def test_plan_in_chunks_equals_one_observation_at_a_time(monkeypatch):
+    import cnaplib.agents
+
+    monkeypatch.setattr(cnaplib.agents, "TREE_CHUNK_LEAVES", 2 * 9)  # 2 observations of 9 leaves per chunk
+    agent = make_agent("xlvin-r", 4, 3, depth=2, seed=0)
+    z = agent.encoder(torch.randn(5, 4))
+    with torch.no_grad():
+        torch.testing.assert_close(agent.plan(z), torch.cat([agent.plan(zi[None]) for zi in z]))
+        assert agent.plan(z[:0]).shape == (0, z.shape[1])
+
+
 def test_tree_message_sum_equals_message_passing_with_edge_sums():
     """The joint sum step is MessagePassing's sum identity deg*(W_r h + b) + W_s sum h + W_e sum e."""
     width = 3
