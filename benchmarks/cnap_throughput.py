@@ -8,6 +8,12 @@ Each contender trains for ``rollouts`` rollouts of ``steps`` steps in every envi
 is training env steps per second of wall time (rollouts and PPO updates together). Also measured:
 one forward pass of the policy on 100 observations, what each step of a 100-episode evaluation
 costs (an evaluation is 999 of them unless the flag is reached).
+
+First, what makes the 3-step tree affordable, in the same run: its forward pass on 100
+observations with the leaves materialised (``plan(..., return_tree=True)``, the tree built node
+by node) or implicit (the default path), before and after ``keep_freed_memory()`` (which the
+command line calls; it cannot be undone in a process, so it comes second). The training rates
+are then measured as the command line runs, with freed memory kept.
 """
 
 import argparse
@@ -19,6 +25,7 @@ from record import write_benchmark  # benchmarks/record.py
 from cnaplib.agents import make_agent
 from cnaplib.envs import DISCRETISED_MCC_ID
 from cnaplib.experiments import RESULTS_DIR
+from cnaplib.memory import keep_freed_memory
 from cnaplib.ppo import PPOConfig, torch_threads, train
 
 N_BINS = 10
@@ -62,6 +69,25 @@ def main():
                 agent.policy_and_value(obs)
         return 1000 * (time.perf_counter() - start) / repeats
 
+    def tree_ms(materialised, n=100, repeats=3):
+        agent = make_agent("xlvin-r", 2, N_BINS, depth=3, seed=0)
+        with torch.no_grad(), torch_threads(1):
+            z = agent.encoder(torch.zeros(n, 2).uniform_(-0.5, 0.05))
+            agent.plan(z, return_tree=materialised)
+            start = time.perf_counter()
+            for _ in range(repeats):
+                agent.plan(z, return_tree=materialised)
+        return 1000 * (time.perf_counter() - start) / repeats
+
+    tree = {}
+    for memory in ("default malloc", "freed memory kept"):
+        if memory == "freed memory kept":
+            keep_freed_memory()
+        for leaves in ("materialised", "implicit"):
+            key = f"{leaves} leaves, {memory}"
+            tree[key] = min(tree_ms(leaves == "materialised") for _ in range(max(args.repeats, 2)))
+            print(f"  3-step tree, {key:40s} {tree[key]:7.1f} ms on 100 observations", flush=True)
+
     rates, forward = {}, {}
     for (name, fn), (agent, depth) in zip(contenders.items(), [("ppo", 1), ("xlvin-r", 1), ("xlvin-r", 2), ("xlvin-r", 3)]):
         rates[name] = max(fn() for _ in range(args.repeats))
@@ -79,7 +105,7 @@ def main():
                 "ppo_epochs": config.ppo_epochs, "minibatch_size": config.minibatch_size,
                 "torch_threads": 1, "repeats": args.repeats}
     write_benchmark(args.out, "python benchmarks/cnap_throughput.py", settings,
-                    env_steps_per_second=rates, forward_ms_100_obs=forward)
+                    env_steps_per_second=rates, forward_ms_100_obs=forward, tree_forward_ms_100_obs=tree)
 
 
 if __name__ == "__main__":

@@ -47,7 +47,9 @@ def _reproduce(args) -> int:
     from fnmatch import fnmatchcase
 
     from .experiments import reproduce, runs_of
+    from .memory import keep_freed_memory
 
+    keep_freed_memory()  # long runs: reuse big buffers rather than page-fault them back in
     budget = _budget(args)
     run_ids = None
     if args.runs is not None or args.shard is not None:
