@@ -528,6 +528,7 @@ class XLVIN(PPOBaseline):
             self.transition = Transition(embedding_dim, self.nvec, hidden_dim)
             self.executor = TreeExecutor(embedding_dim, sum(self.nvec), executor, gamma=gamma, graphs=graphs)
         self.replay = ReplayBuffer(obs_dim, buffer_capacity, seed=seed)
+        self._compiled_plan = None  # see compile_planning
 
     @property
     def width(self) -> int:
@@ -547,7 +548,20 @@ class XLVIN(PPOBaseline):
         # Big trees go through in chunks of observations: the (chunk, W^t, d) intermediates then stay
         # in the CPU's cache, which makes a depth-3 tree of 10 actions 1.4-1.6x faster.
         chunk = max(1, TREE_CHUNK_LEAVES // len(features) ** self.depth)
-        return torch.cat([self._plan_implicit(zc, features) for zc in z.split(chunk)])
+        compiled = self._compiled_plan is not None and not torch.is_grad_enabled()
+        plan = self._compiled_plan if compiled else self._plan_implicit
+        return torch.cat([plan(zc, features) for zc in z.split(chunk)])
+
+    def compile_planning(self) -> None:
+        """Compile the planner (``torch.compile``) for the passes that need no gradient.
+
+        Rollouts and evaluations then run the tree through fused kernels: on a depth-3 tree of 10
+        actions a forward pass was about 3x faster on this course's CPU. The PPO update keeps the
+        eager path. The compiled planner computes the same function to float rounding (tested),
+        and reads the parameters as they are at each call. Compiling takes up to a minute per
+        batch shape, so it pays only for big trees.
+        """
+        self._compiled_plan = torch.compile(self._plan_implicit, dynamic=False)
 
     def _plan_implicit(self, z: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
         """X(z) with the leaves kept implicit (:class:`ImplicitLeaves`)."""

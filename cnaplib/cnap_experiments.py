@@ -44,6 +44,8 @@ QUICK_ROLLOUTS = 2
 QUICK_MAX_DEPTH = 2
 """and leaves out the 3-step trees (1,111 nodes per state): one of their PPO updates alone takes
 about a minute on one core"""
+COMPILE_DEPTH = 3
+"""trees this deep compile their planner (``XLVIN.compile_planning``)"""
 
 
 def settings() -> list[tuple[str, int, int]]:
@@ -98,7 +100,10 @@ def _execute(run: RunSpec) -> dict:
     from .xlvin_experiments import train_and_record
 
     p = run.params
-    record, result = train_and_record(AGENT_OF[p["agent"]], p, eval_greedy=p["eval_greedy"])
+    # 3-step trees (1,111 nodes per state) compile their planner: 3x faster rollouts and evaluations
+    # here, the same function to float rounding; 1- and 2-step trees would not earn the compile time.
+    compile_planning = p["agent"] != "ppo" and p["depth"] >= COMPILE_DEPTH
+    record, result = train_and_record(AGENT_OF[p["agent"]], p, eval_greedy=p["eval_greedy"], compile_planning=compile_planning)
     returns = np.asarray(result.episode_returns)
     # An episode that reaches the flag returns > 0: +100 against at most 99.9 of action cost.
     return {**record, "training_goals": int((returns > 0).sum())}

@@ -89,11 +89,13 @@ def env_spaces(env_id: str, env_kwargs: dict) -> tuple[int, tuple[int, ...]]:
         env.close()
 
 
-def train_and_record(agent_name: str, p: dict, *, eval_greedy: bool = True) -> tuple[dict, object]:
+def train_and_record(agent_name: str, p: dict, *, eval_greedy: bool = True, compile_planning: bool = False) -> tuple[dict, object]:
     """Train agent ``agent_name`` as run parameters ``p`` say, evaluating after every update.
 
-    Returns the run's result record (training curves, both protocols, parameter count) and the
-    :class:`cnaplib.ppo.TrainResult`, for experiments that record more.
+    ``compile_planning``: compile an XLVIN agent's planner for rollouts and evaluations (see
+    :meth:`cnaplib.agents.XLVIN.compile_planning`). Returns the run's result record (training
+    curves, both protocols, parameter count) and the :class:`cnaplib.ppo.TrainResult`, for
+    experiments that record more.
     """
     from .agents import make_agent
     from .ppo import PPOConfig, train
@@ -101,6 +103,8 @@ def train_and_record(agent_name: str, p: dict, *, eval_greedy: bool = True) -> t
     obs_dim, nvec = env_spaces(p["env_id"], p["env_kwargs"])
     torch.manual_seed(p["seed"])
     agent = make_agent(agent_name, obs_dim, nvec, depth=p["depth"], seed=p["seed"])
+    if compile_planning:
+        agent.compile_planning()
     result = train(
         agent,
         p["env_id"],
@@ -119,6 +123,7 @@ def train_and_record(agent_name: str, p: dict, *, eval_greedy: bool = True) -> t
         "best-during-training": result.best,
         "final": result.final,
         "n_parameters": sum(q.numel() for q in agent.parameters() if q.requires_grad),
+        "compiled_planning": compile_planning,
     }, result
 
 

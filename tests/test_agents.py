@@ -282,6 +282,22 @@ def test_plan_in_chunks_equals_one_observation_at_a_time(monkeypatch):
         assert agent.plan(z[:0]).shape == (0, z.shape[1])
 
 
+def test_compiled_planning_equals_eager_and_follows_parameter_updates():
+    agent = make_agent("xlvin-r", 4, 3, depth=2, seed=0)
+    obs = torch.randn(6, 4)
+    agent.compile_planning()
+    opt = torch.optim.SGD([p for p in agent.parameters() if p.requires_grad], lr=0.5)
+    for _ in range(2):  # compiled (no grad) against eager (grad) before and after an update
+        with torch.no_grad():
+            compiled = agent.features(agent.encoder(obs))
+        eager = agent.features(agent.encoder(obs))
+        torch.testing.assert_close(compiled, eager, rtol=1e-5, atol=1e-6)
+        opt.zero_grad()
+        eager.square().sum().backward()
+        opt.step()
+    assert not torch.allclose(compiled, agent.features(agent.encoder(obs)))  # the update was seen
+
+
 def test_tree_message_sum_equals_message_passing_with_edge_sums():
     """The joint sum step is MessagePassing's sum identity deg*(W_r h + b) + W_s sum h + W_e sum e."""
     width = 3
