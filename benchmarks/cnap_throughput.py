@@ -12,8 +12,9 @@ costs (an evaluation is 999 of them unless the flag is reached).
 First, what makes the 3-step tree affordable, in the same run: its forward pass on 100
 observations with the leaves materialised (``plan(..., return_tree=True)``, the tree built node
 by node) or implicit (the default path), before and after ``keep_freed_memory()`` (which the
-command line calls; it cannot be undone in a process, so it comes second). The training rates
-are then measured as the command line runs, with freed memory kept.
+command line calls; it cannot be undone in a process, so it comes second), and the implicit
+path compiled (``compile_planning``, timed after its compilation). The training rates are then
+measured eagerly, with freed memory kept.
 """
 
 import argparse
@@ -69,24 +70,27 @@ def main():
                 agent.policy_and_value(obs)
         return 1000 * (time.perf_counter() - start) / repeats
 
-    def tree_ms(materialised, n=100, repeats=3):
+    def tree_ms(leaves, n=100, repeats=3):
         agent = make_agent("xlvin-r", 2, N_BINS, depth=3, seed=0)
+        if leaves == "compiled":
+            agent.compile_planning()
         with torch.no_grad(), torch_threads(1):
             z = agent.encoder(torch.zeros(n, 2).uniform_(-0.5, 0.05))
-            agent.plan(z, return_tree=materialised)
+            agent.plan(z, return_tree=leaves == "materialised")  # (and compiles, once per chunk shape)
             start = time.perf_counter()
             for _ in range(repeats):
-                agent.plan(z, return_tree=materialised)
+                agent.plan(z, return_tree=leaves == "materialised")
         return 1000 * (time.perf_counter() - start) / repeats
 
     tree = {}
-    for memory in ("default malloc", "freed memory kept"):
+    for memory, variants in (("default malloc", ("materialised", "implicit")),
+                             ("freed memory kept", ("materialised", "implicit", "compiled"))):
         if memory == "freed memory kept":
             keep_freed_memory()
-        for leaves in ("materialised", "implicit"):
-            key = f"{leaves} leaves, {memory}"
-            tree[key] = min(tree_ms(leaves == "materialised") for _ in range(max(args.repeats, 2)))
-            print(f"  3-step tree, {key:40s} {tree[key]:7.1f} ms on 100 observations", flush=True)
+        for leaves in variants:
+            key = f"{leaves} leaves, {memory}" if leaves != "compiled" else f"implicit leaves, {memory}, compiled"
+            tree[key] = min(tree_ms(leaves) for _ in range(max(args.repeats, 2)))
+            print(f"  3-step tree, {key:50s} {tree[key]:7.1f} ms on 100 observations", flush=True)
 
     rates, forward = {}, {}
     for (name, fn), (agent, depth) in zip(contenders.items(), [("ppo", 1), ("xlvin-r", 1), ("xlvin-r", 2), ("xlvin-r", 3)]):
