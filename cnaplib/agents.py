@@ -288,7 +288,7 @@ class ImplicitLeaves:
     and an affine map of ``z + out(u)`` is ``A z + (A W_out) u + (A b_out + b)``: the product
     ``A W_out`` is a small (H, d) matrix, so the W^t leaves cost one matmul, not three, and no
     (B, W^t, k) tensor of leaf embeddings is ever built. On a depth-3 tree of 10 actions the
-    leaves are 90% of the nodes; this halves the time of a forward pass (tests check it equals the
+    leaves are 90% of the nodes, and a forward pass is about 1.5x faster (tests check it equals the
     materialised tree).
     """
 
@@ -556,7 +556,7 @@ class XLVIN(PPOBaseline):
         """Compile the planner (``torch.compile``) for the passes that need no gradient.
 
         Rollouts and evaluations then run the tree through fused kernels: on a depth-3 tree of 10
-        actions a forward pass was about 3x faster on this course's CPU. The PPO update keeps the
+        actions the planner ran about 2x faster on this course's CPU. The PPO update keeps the
         eager path. The compiled planner computes the same function to float rounding (tested),
         and reads the parameters as they are at each call. Compiling takes up to a minute per
         batch shape, so it pays only for big trees.

@@ -100,7 +100,7 @@ def _execute(run: RunSpec) -> dict:
     from .xlvin_experiments import train_and_record
 
     p = run.params
-    # 3-step trees (1,111 nodes per state) compile their planner: 3x faster rollouts and evaluations
+    # 3-step trees (1,111 nodes per state) compile their planner: 2x faster rollouts and evaluations
     # here, the same function to float rounding; 1- and 2-step trees would not earn the compile time.
     compile_planning = p["agent"] != "ppo" and p["depth"] >= COMPILE_DEPTH
     record, result = train_and_record(AGENT_OF[p["agent"]], p, eval_greedy=p["eval_greedy"], compile_planning=compile_planning)

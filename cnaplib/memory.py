@@ -4,8 +4,10 @@ glibc's malloc serves every block above its mmap threshold (128 KiB at first, ad
 32 MiB) with a fresh ``mmap`` and hands it back to the kernel on ``free``. A depth-3 tree of 10
 actions builds tensors of several MiB per layer, so each forward pass pays page faults and
 zero-filling of memory it just released. Raising the mmap and trim thresholds makes malloc reuse
-the blocks instead: on this course's 2-core machine, CNAP's 3-step forward and backward passes
-ran about 1.25x faster. Numbers are unchanged (only where the bytes live changes).
+the blocks instead. On this course's 2-core machine, with both cores busy, CNAP's 3-step forward
+and backward passes ran about 1.25x faster; on an idle machine the benchmark measured 1.17x for
+the materialised tree and nothing for the implicit leaves. Numbers are unchanged (only where
+the bytes live changes).
 """
 
 from __future__ import annotations
