@@ -13,7 +13,7 @@ from record import write_benchmark  # benchmarks/record.py
 from cnaplib.agents import make_agent
 from cnaplib.experiments import RESULTS_DIR
 from cnaplib.ppo import PPOConfig, torch_threads, train
-from cnaplib.reference_ppo import train_sb3
+from cnaplib.experiments.ppo_reference import train_sb3
 
 
 def main():

@@ -4,4 +4,4 @@ mdp -> executor -> (agents -> ppo) -> experiments -> report: each module says wh
 the dissertation it rebuilds.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -1,14 +1,35 @@
-"""Command line: ``python -m cnaplib {train-executor,reproduce,report} ...``."""
+"""Command line: python -m cnaplib {reproduce,verify,report,train-executor} ...
+
+  reproduce NAME       run the runs of an experiment that have no result yet, one JSON file each
+  verify NAME          rerun a sample of stored runs at the current code and compare bit for bit
+  report NAME          print a table (or draw a figure) beside the dissertation's numbers
+  train-executor NAME  retrain a shipped pretrained executor
+
+The parser is built from light modules only, so --help answers at once; torch and pandas are
+imported by the command that needs them.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
+
+from .experiments.budgets import BUDGET_ENV, BUDGETS, current_budget
+from .experiments.registry import CATALOGUE, OUTPUTS
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+RESULTS_DIR = Path(__file__).resolve().parent.parent / "results"
+REPORTS = [name for outputs in OUTPUTS.values() for name in outputs]
+"""every table and figure, in the experiments' order"""
 
 
 def _train_executor(args) -> int:
     from .weights import PRETRAINED, train_pretrained
 
+    if args.name != "all" and args.name not in PRETRAINED:
+        args.parser.error(f"NAME must be one of {[*PRETRAINED, 'all']}, got {args.name!r}")
     names = list(PRETRAINED) if args.name == "all" else [args.name]
     for name in names:
         info = train_pretrained(name, args.out_dir, progress=not args.quiet)
@@ -18,18 +39,22 @@ def _train_executor(args) -> int:
 
 
 def _budget(args) -> str:
-    """--budget, else CNAP_BUDGET, else quick; a bad CNAP_BUDGET is a usage error, not a traceback.
-
-    ``args.parser`` is the subcommand's parser, set with set_defaults, so the error reads as argparse's.
-    """
-    from .experiments import current_budget
-
+    """--budget, else CNAP_BUDGET, else quick; a bad CNAP_BUDGET is a usage error, not a traceback."""
     if args.budget is not None:
         return args.budget
     try:
         return current_budget()
     except ValueError as e:
         args.parser.error(str(e))
+
+
+def _check_environment_budget(args) -> None:
+    """A bad CNAP_BUDGET is refused even where --budget or the default decides."""
+    if os.environ.get(BUDGET_ENV) is not None:
+        try:
+            current_budget()
+        except ValueError as e:
+            args.parser.error(str(e))
 
 
 def _shard(text: str, parser) -> tuple[int, int]:
@@ -43,85 +68,160 @@ def _shard(text: str, parser) -> tuple[int, int]:
     return k, n
 
 
-def _reproduce(args) -> int:
+def _selected_runs(args, budget: str) -> list[str] | None:
+    """The run ids --runs and --shard select (None: all), or a usage error where they select none."""
     from fnmatch import fnmatchcase
 
-    from .experiments import reproduce, runs_of
+    from .experiments import runs_of
+
+    if args.runs is None and args.shard is None:
+        return None
+    run_ids = [r.run_id for r in runs_of(args.name, budget)]
+    if args.runs is not None:
+        run_ids = [r for r in run_ids if fnmatchcase(r, args.runs)]
+        if not run_ids:
+            args.parser.error(f"--runs {args.runs!r} matches no run of {args.name} ({budget})")
+    if args.shard is not None:
+        k, n = _shard(args.shard, args.parser)
+        total, run_ids = len(run_ids), run_ids[k::n]
+        if not run_ids:
+            which = f" of the {total} runs --runs selects" if args.runs is not None else f" of {args.name}'s {total} runs ({budget})"
+            args.parser.error(f"--shard {args.shard} selects no run{which}: use N <= {total}")
+    return run_ids
+
+
+def _reproduce(args) -> int:
+    from .experiments import reproduce
     from .memory import keep_freed_memory
 
-    keep_freed_memory()  # long runs: reuse big buffers rather than page-fault them back in
     budget = _budget(args)
-    run_ids = None
-    if args.runs is not None or args.shard is not None:
-        run_ids = [r.run_id for r in runs_of(args.name, budget)]
-        if args.runs is not None:
-            run_ids = [r for r in run_ids if fnmatchcase(r, args.runs)]
-            if not run_ids:
-                args.parser.error(f"--runs {args.runs!r} matches no run of {args.name} ({budget})")
-        if args.shard is not None:
-            k, n = _shard(args.shard, args.parser)
-            run_ids = run_ids[k::n]
+    run_ids = _selected_runs(args, budget)
+    keep_freed_memory()  # long runs: reuse big buffers rather than page-fault them back in
     summary = reproduce(args.name, budget, args.results_dir, progress=not args.quiet, run_ids=run_ids)
-    print(
+    text = (
         f"{args.name} ({budget}): executed {len(summary.executed)} runs, skipped {len(summary.skipped)} "
         f"already done, in {summary.seconds:.1f}s; results in {summary.directory}"
     )
+    if summary.claimed_elsewhere:
+        owners = sorted({str(p) for p in summary.claimed_elsewhere.values() if p is not None})
+        text += f"\n{len(summary.claimed_elsewhere)} runs were being executed by another process (PID {', '.join(owners) or '?'}): left to it"
+    print(text)
     return 0
 
 
+def _describe_code(code: dict | None) -> str:
+    from .experiments.provenance import code_identity
+
+    if code is None:
+        return "stored result records no code (written before results recorded their code)"
+    here = "the current code" if code.get("fingerprint") == code_identity()["fingerprint"] else "other code than the current"
+    commit = (code.get("commit") or "no commit")[:7] + (" with uncommitted changes" if code.get("dirty") else "")
+    return f"stored result made by {here} (commit {commit})"
+
+
+def _verify(args) -> int:
+    from .experiments import verify
+
+    budget = _budget(args)
+    _check_results_dir(args)
+    try:
+        outcomes = verify(args.name, args.sample, budget, args.results_dir, runs=args.runs, seed=args.seed, progress=not args.quiet)
+    except ValueError as e:
+        args.parser.error(str(e))
+    for o in outcomes:
+        verdict = "identical" if o.identical else f"DIFFERENT at {o.first_difference}: stored {o.stored_value!r}, rerun {o.fresh_value!r}"
+        print(f"{o.run_id}: {verdict} ({o.seconds:.1f}s); {_describe_code(o.stored_code)}")
+    different = sum(not o.identical for o in outcomes)
+    print(f"{args.name} ({budget}): {len(outcomes) - different} of {len(outcomes)} sampled runs reproduce bit for bit at the current code")
+    return 1 if different else 0
+
+
+def _check_results_dir(args) -> None:
+    if not Path(args.results_dir).is_dir():
+        args.parser.error(f"--results-dir {args.results_dir!r} is not a folder")
+
+
 def _report(args) -> int:
+    _check_environment_budget(args)
+    _check_results_dir(args)
+    if args.name in OUTPUTS and args.name not in REPORTS:
+        tables = OUTPUTS[args.name]
+        print(f"{args.name} is an experiment; it feeds {', '.join(tables)}. Each in turn:\n")
+        for i, name in enumerate(tables):
+            _report_one(args, name)
+            if i < len(tables) - 1:
+                print()
+        return 0
+    return _report_one(args, args.name)
+
+
+def _report_one(args, name: str) -> int:
     from .figures import FIGURES, figure_data, save_figure
     from .report import format_table, table
 
-    if args.name in FIGURES:
+    if name in FIGURES:
         if args.csv:
-            for part, df in figure_data(args.name, args.budget, args.results_dir).items():
+            for part, df in figure_data(name, args.budget, args.results_dir).items():
                 print(f"# {part}")
-                df.to_csv(sys.stdout, index=False)
+                df.to_csv(sys.stdout, index=False, float_format="%.6g")
             return 0
-        text, paths = save_figure(args.name, args.budget, args.results_dir)
+        text, paths = save_figure(name, args.budget, args.results_dir)
         print(text)
         for path in paths:
             print(f"figure written to {path}")
         return 0
-    df = table(args.name, args.budget, args.results_dir)
+    df = table(name, args.budget, args.results_dir)
     if args.csv:
-        df.to_csv(sys.stdout, index=False)
+        df.to_csv(sys.stdout, index=False, float_format="%.6g")
     else:
         print(format_table(df))
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .experiments import BUDGETS, EXPERIMENTS, RESULTS_DIR
-    from .figures import FIGURES
-    from .report import TABLES
-    from .weights import PRETRAINED, WEIGHTS_DIR
-
-    parser = argparse.ArgumentParser(prog="python -m cnaplib", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m cnaplib", description="\n\n".join(__doc__.split("\n\n")[:2]), formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Run 'python -m cnaplib COMMAND --help' for a command's options.",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
+    budget_help = f"quick or full (default: ${BUDGET_ENV}, else quick)"
+    results_help = f"root of the results store (default: {RESULTS_DIR})"
 
-    p = sub.add_parser("train-executor", help="train a pretrained executor and save it with its provenance")
-    p.add_argument("name", choices=[*PRETRAINED, "all"], help="which executor")
-    p.add_argument("--out-dir", default=str(WEIGHTS_DIR), help="where NAME.pt and NAME.json go")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_train_executor)
-
-    p = sub.add_parser("reproduce", help="run an experiment's missing runs and store one JSON per run")
-    p.add_argument("name", choices=list(EXPERIMENTS), help="which experiment")
-    p.add_argument("--budget", choices=BUDGETS, default=None, help="default: $CNAP_BUDGET, else quick")
-    p.add_argument("--results-dir", default=str(RESULTS_DIR), help="root of the results store (default: %(default)s)")
+    p = sub.add_parser("reproduce", help="run an experiment's missing runs and store one JSON file per run")
+    p.add_argument("name", choices=list(CATALOGUE), help="which experiment: %(choices)s")
+    p.add_argument("--budget", choices=BUDGETS, default=None, help=budget_help)
+    p.add_argument("--results-dir", default=str(RESULTS_DIR), help=results_help)
     p.add_argument("--runs", default=None, metavar="GLOB", help="only the runs whose id matches GLOB, e.g. '*depth1*'")
-    p.add_argument("--shard", default=None, metavar="K/N", help="only every N-th run from the K-th (0-based): run N processes side by side")
+    p.add_argument("--shard", default=None, metavar="K/N", help="only every N-th run from the K-th (0-based), to split a sweep by hand; "
+                   "processes without --shard share one sweep anyway, each claiming runs the others are not executing")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_reproduce, parser=p)
 
+    p = sub.add_parser("verify", help="rerun stored runs at the current code and compare them bit for bit (exit 1 on a difference)")
+    p.add_argument("name", choices=list(CATALOGUE), help="which experiment: %(choices)s")
+    p.add_argument("--sample", type=int, default=2, metavar="K", help="how many stored runs to rerun, chosen at random (default: 2)")
+    p.add_argument("--budget", choices=BUDGETS, default=None, help=budget_help)
+    p.add_argument("--results-dir", default=str(RESULTS_DIR), help=results_help)
+    p.add_argument("--runs", default=None, metavar="GLOB", help="choose only among the runs whose id matches GLOB")
+    p.add_argument("--seed", type=int, default=None, help="seed of the random choice (default: a fresh one)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_verify, parser=p)
+
     p = sub.add_parser("report", help="print a table, or draw a figure: ours beside the dissertation's numbers")
-    p.add_argument("name", choices=[*TABLES, *FIGURES], help="which table or figure (a figure is also written as PNG files)")
-    p.add_argument("--budget", choices=BUDGETS, default=None, help="default: full where all its results exist, else quick")
-    p.add_argument("--results-dir", default=str(RESULTS_DIR), help="root of the results store (default: %(default)s)")
+    p.add_argument("name", choices=[*REPORTS, *(n for n in CATALOGUE if n not in REPORTS)],
+                   help="a table or figure (a figure is also written as PNG files), or an experiment: all it feeds. "
+                        "One of: %(choices)s")
+    p.add_argument("--budget", choices=BUDGETS, default=None, help="quick or full (default: full where all its results exist, else quick)")
+    p.add_argument("--results-dir", default=str(RESULTS_DIR), help=results_help)
     p.add_argument("--csv", action="store_true", help="print the table as CSV (one line per cell); a figure's numbers as CSV")
     p.set_defaults(func=_report, parser=p)
+
+    pretrained = sorted(path.stem for path in WEIGHTS_DIR.glob("*.json"))
+    p = sub.add_parser("train-executor", help="train a pretrained executor and save it with its provenance")
+    p.add_argument("name", metavar="NAME", help=f"which executor: {', '.join(pretrained)}, or all")
+    p.add_argument("--out-dir", default=str(WEIGHTS_DIR), help="where NAME.pt and NAME.json go (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_train_executor, parser=p)
 
     args = parser.parse_args(argv)
     return args.func(args)

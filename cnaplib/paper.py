@@ -151,7 +151,7 @@ TABLES: dict[str, PaperTable] = {
         ("ppo", "xlvin-r", "xlvin-b"),
         ("CartPole-v1", "Acrobot-v1", "MountainCar-v0"),
         # The dissertation's code reports, per seed, the best of the evaluations it ran after
-        # every PPO update: our metric "best-during-training" (cnaplib.xlvin_experiments).
+        # every PPO update: our metric "best-during-training" (cnaplib.experiments.table_4_2_1).
         ("best-during-training",),
         "5 seeds",
     ),

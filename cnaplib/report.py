@@ -88,9 +88,9 @@ def _table_4_1(name: str) -> TableSpec:
 
 def _seed_runs(row: str, column: str, budget: str) -> list[str]:
     """Tables 4.2.1 and ppo-reference: the cell (agent, environment) is one run per seed of the budget."""
-    from .xlvin_experiments import SEEDS
+    from .experiments.table_4_2_1 import SEEDS, seed_run_id
 
-    return [f"{row}-{column}-seed{seed}" for seed in SEEDS[budget]]
+    return [seed_run_id(row, column, seed) for seed in SEEDS[budget]]
 
 
 def _per_seed(results: list[dict], metric: str) -> np.ndarray:
@@ -123,7 +123,7 @@ TABLES["ppo-reference"] = TableSpec(
 
 def _setting(column: str) -> dict[str, int]:
     """Tables 4.3.x: a column key -> the setting it varies ('5 bins' -> n_bins 5, '2 steps' -> depth 2)."""
-    from .cnap_experiments import MAIN_BINS, MAIN_DEPTH
+    from .experiments.table_4_3 import MAIN_BINS, MAIN_DEPTH
 
     if column.endswith(("bins",)):
         return {"bins": int(column.split()[0]), "depth": MAIN_DEPTH}
@@ -134,7 +134,7 @@ def _setting(column: str) -> dict[str, int]:
 
 def _cnap_runs(row: str, column: str, budget: str) -> list[str]:
     """Tables 4.3.x: the cell (agent, setting) is one run per seed of the budget."""
-    from .cnap_experiments import SEEDS, run_id
+    from .experiments.table_4_3 import SEEDS, run_id
 
     setting = _setting(column)
     return [run_id(row, setting["bins"], setting["depth"], seed) for seed in SEEDS[budget]]

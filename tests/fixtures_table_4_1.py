@@ -12,7 +12,7 @@ import io
 import pytest
 import torch
 
-from cnaplib import experiments
+from cnaplib.experiments import table_4_1
 
 N_GRAPHS = 3
 
@@ -21,7 +21,7 @@ N_GRAPHS = 3
 def tiny_executor():
     """The shipped executor when its weights exist, else a tiny one trained here in seconds."""
     try:
-        return experiments._load_executor(experiments.TABLE_4_1_EXECUTOR)
+        return table_4_1._load_executor(table_4_1.TABLE_4_1_EXECUTOR)
     except FileNotFoundError:
         from cnaplib.executor import ExecutorConfig, train_executor
         from cnaplib.mdp import random_mdps
@@ -34,10 +34,10 @@ def tiny_executor():
 
 def make_small(monkeypatch, tiny_executor) -> int:
     """Patch table 4.1 to N_GRAPHS graphs per cell in both budgets and the given executor."""
-    monkeypatch.setitem(experiments.N_TEST_GRAPHS, "quick", N_GRAPHS)
-    monkeypatch.setitem(experiments.N_TEST_GRAPHS, "full", N_GRAPHS)
-    monkeypatch.setattr(experiments, "_load_executor", lambda name: tiny_executor)
-    monkeypatch.setattr(experiments, "_executor_sha256", lambda name: tiny_executor[1])
+    monkeypatch.setitem(table_4_1.N_TEST_GRAPHS, "quick", N_GRAPHS)
+    monkeypatch.setitem(table_4_1.N_TEST_GRAPHS, "full", N_GRAPHS)
+    monkeypatch.setattr(table_4_1, "_load_executor", lambda name: tiny_executor)
+    monkeypatch.setattr(table_4_1, "_executor_sha256", lambda name: tiny_executor[1])
     return N_GRAPHS
 
 

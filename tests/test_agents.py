@@ -274,7 +274,7 @@ def test_implicit_leaves_give_the_materialised_tree(depth, layernorm, aggregatio
 def test_plan_in_chunks_equals_one_observation_at_a_time(monkeypatch):
     import cnaplib.agents
 
-    monkeypatch.setattr(cnaplib.agents, "TREE_CHUNK_LEAVES", 2 * 9)  # 2 observations of 9 leaves per chunk
+    monkeypatch.setattr(cnaplib.agents.xlvin, "TREE_CHUNK_LEAVES", 2 * 9)  # 2 observations of 9 leaves per chunk
     agent = make_agent("xlvin-r", 4, 3, depth=2, seed=0)
     z = agent.encoder(torch.randn(5, 4))
     with torch.no_grad():

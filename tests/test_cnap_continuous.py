@@ -13,7 +13,8 @@ from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 from batched_check import assert_batched_matches_gymnasium
-from cnaplib import cnap_experiments, experiments, report
+from cnaplib import experiments, report
+from cnaplib.experiments import table_4_3
 from cnaplib.agents import MAX_TREE_WIDTH, XLVIN, action_nvec, make_agent
 from cnaplib.envs import (
     DISCRETISED_MCC_ID,
@@ -128,9 +129,9 @@ def test_every_table_cell_has_its_runs_declared():
             for row in spec.rows:
                 for column in spec.columns:
                     ids = spec.cell_runs(row, column, budget)
-                    assert len(ids) == len(cnap_experiments.SEEDS[budget])
+                    assert len(ids) == len(table_4_3.SEEDS[budget])
                     depth = declared[ids[0]].params["depth"] if ids[0] in declared else 3
-                    assert set(ids) <= set(declared) or (budget == "quick" and depth > cnap_experiments.QUICK_MAX_DEPTH)
+                    assert set(ids) <= set(declared) or (budget == "quick" and depth > table_4_3.QUICK_MAX_DEPTH)
     full = experiments.runs_of("table-4.3", "full")
     assert len(full) == 13 * 5  # 9 (agent, bins) at one step + 4 (CNAP, 2 or 3 steps) at 10 bins
     p = {r.run_id: r.params for r in full}["cnap-b-bins15-depth1-seed3"]
@@ -144,8 +145,8 @@ def test_every_table_cell_has_its_runs_declared():
 
 
 def test_a_run_records_both_protocols(tmp_path, monkeypatch):
-    monkeypatch.setattr(cnap_experiments, "QUICK_ROLLOUTS", 1)
-    monkeypatch.setitem(cnap_experiments.EVAL_EPISODES, "quick", 3)
+    monkeypatch.setattr(table_4_3, "QUICK_ROLLOUTS", 1)
+    monkeypatch.setitem(table_4_3.EVAL_EPISODES, "quick", 3)
     summary = experiments.reproduce("table-4.3", "quick", tmp_path, progress=False, run_ids=["ppo-bins5-depth1-seed0"])
     assert summary.executed == ["ppo-bins5-depth1-seed0"]
     result = experiments.load_results("table-4.3", "quick", tmp_path)["ppo-bins5-depth1-seed0"]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cnaplib import __version__, experiments
-from cnaplib.experiments import EXPERIMENTS, Experiment, RunSpec, current_budget, reproduce
+from cnaplib.experiments import EXPERIMENTS, Experiment, RunSpec, current_budget, reproduce, table_4_1
 from cnaplib.io import read_json
 from cnaplib.mdp import GRAPH_FAMILIES, greedy_policy, random_mdps, value_iteration
 from fixtures_table_4_1 import small_table_4_1, tiny_executor  # noqa: F401 (pytest fixtures)
@@ -185,5 +185,5 @@ def test_table_4_1_run_records_raw_per_graph_values(tmp_path, small_table_4_1):
 def test_changed_executor_makes_results_stale(tmp_path, small_table_4_1, monkeypatch):
     reproduce("table-4.1", "quick", tmp_path, progress=False, run_ids=["star-20x5"])
     assert "star-20x5" in experiments.load_results("table-4.1", "quick", tmp_path)
-    monkeypatch.setattr(experiments, "_executor_sha256", lambda name: "0" * 64)
+    monkeypatch.setattr(table_4_1, "_executor_sha256", lambda name: "0" * 64)
     assert "star-20x5" not in experiments.load_results("table-4.1", "quick", tmp_path)

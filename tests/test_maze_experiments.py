@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from cnaplib import experiments, figures
-from cnaplib import maze_experiments as me
+from cnaplib.experiments import figure_4_2_2 as me
 from cnaplib.__main__ import main
 from cnaplib.agents import make_agent
 

@@ -12,7 +12,7 @@ need (Table 4.3.1 is the 10-bin, one-step column shared by the other two):
 The budget is the dissertation's for this environment (its code: 20 rollouts of 5 episodes over
 5 environments, one PPO update after each, 100 training episodes); as in its code, evaluations
 *sample* actions from the policy. Each run records both protocols of Table 4.2.1 (see
-:mod:`cnaplib.xlvin_experiments`): ``best-during-training`` and ``final``.
+:mod:`cnaplib.experiments.table_4_2_1`): ``best-during-training`` and ``final``.
 """
 
 from __future__ import annotations
@@ -21,8 +21,9 @@ import dataclasses
 
 import numpy as np
 
-from .envs import DISCRETISED_MCC_ID
-from .experiments import EXPERIMENTS, Experiment, RunSpec
+from ..envs import DISCRETISED_MCC_ID
+from .registry import Experiment, RunSpec
+from .table_4_2_1 import RESULT_KEYS
 
 AGENT_NAMES = ("ppo", "cnap-r", "cnap-b")
 """the rows of Tables 4.3.1 and 4.3.2"""
@@ -62,15 +63,15 @@ def run_id(row: str, bins: int, depth: int, seed: int) -> str:
 
 def dissertation_config(budget: str):
     """PPOConfig of section 4.3 (the Acrobot/MountainCar budget of section 4.2.1), cut in quick."""
-    from .ppo import PPOConfig
+    from ..ppo import PPOConfig
 
     overrides = {"n_rollouts": QUICK_ROLLOUTS} if budget == "quick" else {}
     return PPOConfig.dissertation(DISCRETISED_MCC_ID, **overrides)
 
 
 def _runs(budget: str) -> list[RunSpec]:
-    from .agents import AGENTS
-    from .weights import pretrained_info
+    from ..agents import AGENTS
+    from ..weights import pretrained_info
 
     config = dataclasses.asdict(dissertation_config(budget))
     runs = []
@@ -97,7 +98,7 @@ def _runs(budget: str) -> list[RunSpec]:
 
 
 def _execute(run: RunSpec) -> dict:
-    from .xlvin_experiments import train_and_record
+    from .table_4_2_1 import train_and_record
 
     p = run.params
     # 3-step trees (1,111 nodes per state) compile their planner: 2x faster rollouts and evaluations
@@ -109,10 +110,11 @@ def _execute(run: RunSpec) -> dict:
     return {**record, "training_goals": int((returns > 0).sum())}
 
 
-EXPERIMENTS["table-4.3"] = Experiment(
+EXPERIMENT = Experiment(
     "table-4.3",
     ("table-4.3.1", "table-4.3.2", "table-4.3.3"),
     _runs,
     _execute,
     "discretised PPO, CNAP-R and CNAP-B on MountainCarContinuous: bins and message-passing steps",
+    result_keys=(*RESULT_KEYS, "training_goals"),
 )

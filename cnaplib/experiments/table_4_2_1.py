@@ -19,8 +19,8 @@ import dataclasses
 import numpy as np
 import torch
 
-from .envs import DISSERTATION_ENV_KWARGS, make_env
-from .experiments import EXPERIMENTS, Experiment, RunSpec
+from ..envs import DISSERTATION_ENV_KWARGS, make_env
+from .registry import Experiment, RunSpec, slug
 
 AGENT_NAMES = ("ppo", "xlvin-r", "xlvin-b")
 """the rows of Table 4.2.1"""
@@ -42,6 +42,11 @@ DEPTH = 1
 """executor steps (tree depth); the CNAP tables find one step best (section 4.3.3)"""
 
 
+def seed_run_id(row: str, column: str, seed: int) -> str:
+    """'xlvin-r-Acrobot-v1-seed0': the id of the run of one (row, column) cell with one seed."""
+    return f"{row}-{slug(column)}-seed{seed}"
+
+
 def budget_overrides(budget: str, column: str) -> dict:
     """The quick budget keeps the protocol's shape but cuts CartPole's 100 updates to 20."""
     if budget == "quick" and column.startswith("CartPole"):
@@ -50,9 +55,9 @@ def budget_overrides(budget: str, column: str) -> dict:
 
 
 def _runs(budget: str) -> list[RunSpec]:
-    from .agents import AGENTS
-    from .ppo import PPOConfig
-    from .weights import pretrained_info
+    from ..agents import AGENTS
+    from ..ppo import PPOConfig
+    from ..weights import pretrained_info
 
     runs = []
     for agent in AGENT_NAMES:
@@ -73,14 +78,14 @@ def _runs(budget: str) -> list[RunSpec]:
                     "executor": executor,
                     "executor_sha256": sha256,
                 }
-                runs.append(RunSpec("table-4.2.1", f"{agent}-{column}-seed{seed}", params))
+                runs.append(RunSpec("table-4.2.1", seed_run_id(agent, column, seed), params))
     return runs
 
 
 def env_spaces(env_id: str, env_kwargs: dict) -> tuple[int, tuple[int, ...]]:
     """(observation size, action nvec) of ``env_id`` made with ``env_kwargs``: nvec is ``(n,)``
     for Discrete(n), one bin count per dimension for MultiDiscrete (``make_agent`` takes either)."""
-    from .agents import action_nvec
+    from ..agents import action_nvec
 
     env = make_env(env_id, **env_kwargs)
     try:
@@ -97,8 +102,8 @@ def train_and_record(agent_name: str, p: dict, *, eval_greedy: bool = True, comp
     curves, both protocols, parameter count) and the :class:`cnaplib.ppo.TrainResult`, for
     experiments that record more.
     """
-    from .agents import make_agent
-    from .ppo import PPOConfig, train
+    from ..agents import make_agent
+    from ..ppo import PPOConfig, train
 
     obs_dim, nvec = env_spaces(p["env_id"], p["env_kwargs"])
     torch.manual_seed(p["seed"])
@@ -127,14 +132,19 @@ def train_and_record(agent_name: str, p: dict, *, eval_greedy: bool = True, comp
     }, result
 
 
+RESULT_KEYS = ("best-during-training", "final", "train.eval_means", "train.episode_returns", "train.total_steps")
+"""what the reports and chapters read from a run of :func:`train_and_record`"""
+
+
 def _execute(run: RunSpec) -> dict:
     return train_and_record(run.params["agent"], run.params)[0]
 
 
-EXPERIMENTS["table-4.2.1"] = Experiment(
+EXPERIMENT = Experiment(
     "table-4.2.1",
     ("table-4.2.1",),
     _runs,
     _execute,
     "PPO, XLVIN-R and XLVIN-B under the dissertation's low-data budget, both protocols",
+    result_keys=RESULT_KEYS,
 )

@@ -23,10 +23,11 @@ import warnings
 import torch
 from torch import nn
 
-from .envs import DISCRETISED_MCC_ID
-from .experiments import EXPERIMENTS, Experiment, RunSpec
-from .xlvin_experiments import COLUMNS as TABLE_4_2_1_COLUMNS
-from .xlvin_experiments import EVAL_EPISODES, SEEDS, budget_overrides, env_spaces
+from ..envs import DISCRETISED_MCC_ID
+from .registry import Experiment, RunSpec
+from .table_4_2_1 import seed_run_id
+from .table_4_2_1 import COLUMNS as TABLE_4_2_1_COLUMNS
+from .table_4_2_1 import EVAL_EPISODES, SEEDS, budget_overrides, env_spaces
 
 IMPLEMENTATIONS = ("cnaplib", "stable-baselines3")
 """the rows of the comparison"""
@@ -41,7 +42,7 @@ STEPS_PER_ROLLOUT = {"CartPole-v1": 24, "Acrobot-v1": 500, "MountainCar-v0": 200
 
 def reference_config(column: str, budget: str = "full"):
     """The step-counted budget both implementations train with on ``column``."""
-    from .ppo import PPOConfig
+    from ..ppo import PPOConfig
 
     env_id = COLUMNS[column][0]
     overrides = {"episodes_per_rollout": None, "steps_per_rollout": STEPS_PER_ROLLOUT[column]}
@@ -114,13 +115,13 @@ def _runs(budget: str) -> list[RunSpec]:
                     "eval_episodes": EVAL_EPISODES[budget],
                     "ppo": dataclasses.asdict(reference_config(column, budget)),
                 }
-                runs.append(RunSpec("ppo-reference", f"{implementation}-{column}-seed{seed}", params))
+                runs.append(RunSpec("ppo-reference", seed_run_id(implementation, column, seed), params))
     return runs
 
 
 def _execute(run: RunSpec) -> dict:
-    from .agents import make_agent
-    from .ppo import PPOConfig, evaluate, run_seeds, torch_threads, train
+    from ..agents import make_agent
+    from ..ppo import PPOConfig, evaluate, run_seeds, torch_threads, train
 
     p = run.params
     config = PPOConfig(**p["ppo"])
@@ -141,10 +142,11 @@ def _execute(run: RunSpec) -> dict:
     return {"final": float(final), "total_steps": int(steps), "train_seconds": time.perf_counter() - start}
 
 
-EXPERIMENTS["ppo-reference"] = Experiment(
+EXPERIMENT = Experiment(
     "ppo-reference",
     ("ppo-reference",),
     _runs,
     _execute,
     "our PPO baseline and Stable-Baselines3's PPO at the same step-counted budget",
+    result_keys=("final", "total_steps"),
 )

@@ -30,9 +30,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .envs import MAZE_ENV_ID, Maze, generate_levels, make_vector_env, maze_values, play_mazes
-from .experiments import EXPERIMENTS, Experiment, RunSpec
-from .threads import torch_threads
+from ..envs import MAZE_ENV_ID, Maze, generate_levels, make_vector_env, maze_values, play_mazes
+from .registry import Experiment, RunSpec
+from ..threads import torch_threads
 
 AGENT = "xlvin-r"
 """section 4.2.2 tests XLVIN-R; its executor was pretrained on MDPs with 8 actions, the maze's moves.
@@ -88,7 +88,7 @@ class CurriculumConfig:
 
     def ppo(self):
         """The PPOConfig of every level: Table A.5.3's hyperparameters, this budget."""
-        from .ppo import PPOConfig
+        from ..ppo import PPOConfig
 
         return PPOConfig(n_envs=self.n_envs, n_rollouts=self.max_updates, episodes_per_rollout=None,
                          steps_per_rollout=self.steps_per_rollout, ppo_epochs=self.ppo_epochs)
@@ -168,7 +168,7 @@ class LevelRecord:
 def train_curriculum(agent, train: dict[int, list[Maze]], config: CurriculumConfig, *, seed: int,
                      progress: bool = False) -> tuple[list[LevelRecord], list[dict]]:
     """Train ``agent`` level by level; returns the records and a state-dict copy after each level."""
-    from .ppo import EpisodeLog, collect_rollout, make_batch, ppo_update
+    from ..ppo import EpisodeLog, collect_rollout, make_batch, ppo_update
 
     ppo_config = config.ppo()
     optimizer = torch.optim.Adam(agent.parameters(), lr=ppo_config.lr)
@@ -254,8 +254,8 @@ def r2_scores(agent, fit_cells: dict[str, np.ndarray], score_cells: dict[str, np
 
 
 def _runs(budget: str) -> list[RunSpec]:
-    from .agents import AGENTS
-    from .weights import pretrained_info
+    from ..agents import AGENTS
+    from ..weights import pretrained_info
 
     config = BUDGET_CONFIGS[budget]
     seeds = [("conv", seed) for seed in SEEDS[budget]] + [("mlp", seed) for seed in MLP_SEEDS[budget]]
@@ -274,7 +274,7 @@ def _runs(budget: str) -> list[RunSpec]:
 
 
 def _execute(run: RunSpec) -> dict:
-    from .agents import make_agent
+    from ..agents import make_agent
 
     p = run.params
     config = CurriculumConfig(**p["curriculum"])
@@ -306,10 +306,11 @@ def _execute(run: RunSpec) -> dict:
     }
 
 
-EXPERIMENTS["figure-4.2.2"] = Experiment(
+EXPERIMENT = Experiment(
     "figure-4.2.2",
     ("figure-4.2.2",),
     _runs,
     _execute,
     "XLVIN-R trained on mazes by curriculum: R-squared of z and X against V*, success on every level",
+    result_keys=("models", "curriculum", "levels"),
 )

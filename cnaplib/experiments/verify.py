@@ -1,0 +1,163 @@
+"""Verification: rerun stored runs at the current code and compare them bit for bit.
+
+A result file claims that its code, with its spec, gives its numbers. :func:`verify` tests the
+claim for the current code: it reruns a random sample of an experiment's stored runs in a
+temporary folder and compares each fresh result with the stored one, key by key, ignoring only
+what cannot repeat (wall times, the finishing time, the provenance block). Every outcome is also
+appended to ``<experiment folder>/_verify-log.json``, which the report reads to say whether the
+current code still gives the stored numbers.
+"""
+
+from __future__ import annotations
+
+import datetime
+import fnmatch
+import math
+import random
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from ..io import atomic_write_json, read_json
+from .budgets import resolve_budget
+from .provenance import code_identity
+from .runner import RESERVED_KEYS, reproduce
+from .store import RESULTS_DIR, load_results, result_path
+
+IGNORED = frozenset(RESERVED_KEYS) - {"spec", "budget"}
+"""top-level keys left out of the comparison: times, command, versions, code"""
+LOG_NAME = "_verify-log.json"
+"""the verification log beside an experiment's results (run ids cannot start with '_')"""
+
+
+def is_timing(key: str) -> bool:
+    """Keys that hold measured durations, which no rerun repeats: '*seconds*', '*_time_s'."""
+    return "seconds" in key or key.endswith("_time_s")
+
+
+def first_difference(stored, fresh, path: str = "") -> str | None:
+    """The first key path where ``stored`` and ``fresh`` differ, or None if they are identical.
+
+    Floats compare bit for bit (NaN equals NaN: the same computation gives the same NaN).
+    """
+    if isinstance(stored, dict) and isinstance(fresh, dict):
+        for key in sorted(set(stored) | set(fresh)):
+            if (not path and key in IGNORED) or is_timing(key):
+                continue
+            where = f"{path}.{key}" if path else key
+            if key not in stored or key not in fresh:
+                return where
+            found = first_difference(stored[key], fresh[key], where)
+            if found:
+                return found
+        return None
+    if isinstance(stored, list) and isinstance(fresh, list):
+        if len(stored) != len(fresh):
+            return f"{path} (length {len(stored)} vs {len(fresh)})"
+        for i, (a, b) in enumerate(zip(stored, fresh)):
+            found = first_difference(a, b, f"{path}[{i}]")
+            if found:
+                return found
+        return None
+    if isinstance(stored, float) and isinstance(fresh, float) and math.isnan(stored) and math.isnan(fresh):
+        return None
+    if type(stored) is not type(fresh) or stored != fresh:
+        return path or "(the whole result)"
+    return None
+
+
+@dataclass
+class VerifyOutcome:
+    """One rerun run and how it compared."""
+
+    run_id: str
+    identical: bool
+    first_difference: str | None
+    """key path of the first difference, e.g. 'train.eval_means[3]'"""
+    stored_value: object
+    fresh_value: object
+    stored_code: dict | None
+    """the stored result's ``code`` block (None: written before results recorded their code)"""
+    seconds: float
+
+
+def _value_at(result, where: str | None):
+    """The value at a key path like 'train.eval_means[3]' (None where it is not there)."""
+    if where is None:
+        return None
+    node = result
+    for part in where.split(" (")[0].replace("[", ".").replace("]", "").split("."):
+        try:
+            node = node[int(part)] if isinstance(node, list) else node[part]
+        except (KeyError, IndexError, ValueError, TypeError):
+            return None
+    return node if isinstance(node, (int, float, str, bool)) or node is None else type(node).__name__
+
+
+def choose_runs(stored: list[str], sample: int, pattern: str | None = None, seed: int | None = None) -> list[str]:
+    """``sample`` of the ``stored`` run ids (those matching ``pattern``), chosen at random."""
+    pool = sorted(r for r in stored if pattern is None or fnmatch.fnmatchcase(r, pattern))
+    return sorted(random.Random(seed).sample(pool, min(sample, len(pool))))
+
+
+def verify(
+    name: str,
+    sample: int = 2,
+    budget: str | None = None,
+    results_dir: str | Path = RESULTS_DIR,
+    *,
+    runs: str | None = None,
+    seed: int | None = None,
+    progress: bool = True,
+    log: bool = True,
+) -> list[VerifyOutcome]:
+    """Rerun ``sample`` stored runs of ``name`` (matching glob ``runs``) and compare them bit for bit.
+
+    Raises ValueError where no stored run qualifies. With ``log``, appends the outcomes to the
+    experiment's verification log.
+    """
+    budget = resolve_budget(budget)
+    if isinstance(sample, bool) or not isinstance(sample, int) or sample < 1:
+        raise ValueError(f"sample must be a positive integer, got {sample!r}")
+    stored = load_results(name, budget, results_dir)
+    chosen = choose_runs(list(stored), sample, runs, seed)
+    if not chosen:
+        what = f" matching {runs!r}" if runs else ""
+        raise ValueError(f"experiment {name!r} has no stored {budget} results{what} in {results_dir} to verify")
+    outcomes = []
+    for run_id in chosen:
+        with tempfile.TemporaryDirectory(prefix="cnaplib-verify-") as tmp:
+            summary = reproduce(name, budget, tmp, progress=progress, run_ids=[run_id])
+            fresh = read_json(result_path(name, budget, run_id, tmp))
+        where = first_difference(stored[run_id], fresh)
+        outcomes.append(VerifyOutcome(
+            run_id, where is None, where, _value_at(stored[run_id], where), _value_at(fresh, where),
+            stored[run_id].get("code"), round(summary.seconds, 3),
+        ))
+    if log:
+        _append_log(Path(results_dir) / budget / name, outcomes)
+    return outcomes
+
+
+def _append_log(folder: Path, outcomes: list[VerifyOutcome]) -> None:
+    path = folder / LOG_NAME
+    try:
+        entries = read_json(path)
+        entries = entries if isinstance(entries, list) else []
+    except (OSError, ValueError):
+        entries = []
+    entries.append({
+        "at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "code": code_identity(),
+        "outcomes": [{k: v for k, v in asdict(o).items() if k not in ("stored_value", "fresh_value")} for o in outcomes],
+    })
+    atomic_write_json(path, entries)
+
+
+def verification_log(name: str, budget: str, results_dir: str | Path = RESULTS_DIR) -> list[dict]:
+    """The entries of an experiment's verification log, oldest first (empty if none)."""
+    try:
+        entries = read_json(Path(results_dir) / budget / name / LOG_NAME)
+    except (OSError, ValueError):
+        return []
+    return entries if isinstance(entries, list) else []
