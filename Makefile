@@ -1,6 +1,7 @@
 # The single entry point.
 #   make book   set up .venv, execute every notebook (CNAP_BUDGET=quick) and build the book into _build/html
 #   make test   set up .venv, run the unit tests in tests/ and execute every notebook under nbval
+#   make lab    set up .venv and open the chapters in JupyterLab
 # Both need only Python 3.11 on the machine; everything else comes from requirements.txt.
 
 PYTHON ?= python3.11
@@ -22,7 +23,7 @@ PYTEST_ARGS := -m "not slow" --timeout=1800 \
 	--nbval-lax --nbval-current-env --nbval-cell-timeout=600 \
 	-p no:cacheprovider -ra
 
-.PHONY: book test venv clean
+.PHONY: book test lab venv clean
 
 book: $(STAMP)
 	$(BIN)/jupyter-book $(BOOK_ARGS)
@@ -32,6 +33,10 @@ book: $(STAMP)
 # book/ and fails on any cell that raises (lax mode: outputs are not compared).
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS) tests $(NOTEBOOKS)
+
+# JupyterLab on the chapters, with the project's kernel: change a cell, rerun it, watch.
+lab: $(STAMP)
+	$(BIN)/jupyter lab notebooks
 
 venv: $(STAMP)
 

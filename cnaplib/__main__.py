@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from .experiments.budgets import BUDGET_ENV, BUDGETS, current_budget
-from .experiments.registry import CATALOGUE, OUTPUTS
+from .experiments.registry import EXPERIMENTS, OUTPUTS
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 RESULTS_DIR = Path(__file__).resolve().parent.parent / "results"
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     results_help = f"root of the results store (default: {RESULTS_DIR})"
 
     p = sub.add_parser("reproduce", help="run an experiment's missing runs and store one JSON file per run")
-    p.add_argument("name", choices=list(CATALOGUE), help="which experiment: %(choices)s")
+    p.add_argument("name", choices=list(EXPERIMENTS), help="which experiment: %(choices)s")
     p.add_argument("--budget", choices=BUDGETS, default=None, help=budget_help)
     p.add_argument("--results-dir", default=str(RESULTS_DIR), help=results_help)
     p.add_argument("--runs", default=None, metavar="GLOB", help="only the runs whose id matches GLOB, e.g. '*depth1*'")
@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_reproduce, parser=p)
 
     p = sub.add_parser("verify", help="rerun stored runs at the current code and compare them bit for bit (exit 1 on a difference)")
-    p.add_argument("name", choices=list(CATALOGUE), help="which experiment: %(choices)s")
+    p.add_argument("name", choices=list(EXPERIMENTS), help="which experiment: %(choices)s")
     p.add_argument("--sample", type=int, default=2, metavar="K", help="how many stored runs to rerun, chosen at random (default: 2)")
     p.add_argument("--budget", choices=BUDGETS, default=None, help=budget_help)
     p.add_argument("--results-dir", default=str(RESULTS_DIR), help=results_help)
@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_verify, parser=p)
 
     p = sub.add_parser("report", help="print a table, or draw a figure: ours beside the dissertation's numbers")
-    p.add_argument("name", choices=[*REPORTS, *(n for n in CATALOGUE if n not in REPORTS)],
+    p.add_argument("name", choices=[*REPORTS, *(n for n in EXPERIMENTS if n not in REPORTS)],
                    help="a table or figure (a figure is also written as PNG files), or an experiment: all it feeds. "
                         "One of: %(choices)s")
     p.add_argument("--budget", choices=BUDGETS, default=None, help="quick or full (default: full where all its results exist, else quick)")

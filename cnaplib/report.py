@@ -21,6 +21,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from .code_report import code_summary, describe, latest_verification
 from .experiments import RESULTS_DIR, check_budget, get_experiment, load_results, runs_of
 from .paper import DISPLAY_NAMES, PAPER
 from .paper import TABLES as PAPER_TABLES
@@ -38,9 +39,9 @@ METRIC_LABELS = {
 
 METRIC_NOTES = {
     "reward-greedy-accuracy": "accuracy of argmax_a r(s, a), a policy that plans nothing (our baseline)",
-    "final": "the final policy on 100 fresh test episodes, chosen without looking at them",
+    "final": "the final policy on {episodes} fresh test episodes, chosen without looking at them",
 }
-"""what an extra metric of ours means, printed under the table"""
+"""what an extra metric of ours means, printed under the table ({episodes}: what the runs used)"""
 
 _DECIMALS = {"mse": 2, "accuracy": 1, "reward-greedy-accuracy": 1, "best-during-training": 1, "final": 1}
 
@@ -192,7 +193,13 @@ def table(name: str, budget: str | None = None, results_dir: str | Path = RESULT
                 p_mean, p_std = paper.get((row, column, metric), (math.nan, math.nan))
                 lines.append([row, column, metric, mean, std, n, p_mean, p_std, budget])
     df = pd.DataFrame(lines, columns=COLUMNS)
-    df.attrs["table"] = name
+    used = [results[r] for r in _needed_runs(spec, budget) if r in results]
+    df.attrs.update(
+        table=name,
+        eval_episodes=sorted({r["spec"]["params"]["eval_episodes"] for r in used if "eval_episodes" in r["spec"]["params"]}),
+        code=code_summary({r["spec"]["run_id"]: r for r in used}, Path(results_dir) / budget / spec.experiment),
+        verification=latest_verification(spec.experiment, budget, Path(results_dir)),
+    )
     return df
 
 
@@ -207,11 +214,16 @@ def _decimals(x: float, at_least: int) -> int:
     return max(at_least, min(4, len(text.split(".")[1].rstrip("0")))) if "." in text and "e" not in text else at_least
 
 
-def _pm(mean: float, std: float, decimals: int, exact: bool = False) -> str:
-    if math.isnan(mean):
+def _pm(mean: float, std: float, decimals: int, exact: bool = False, n: int | None = None) -> str:
+    """'mean ± std'; '—' for no value; 'NaN' where values exist but one is NaN; '(n = 1)' for one value."""
+    if n == 0 or (n is None and math.isnan(mean)):
         return "—"
+    if math.isnan(mean):
+        return "NaN"  # a stored NaN: the cell has values, and their mean is not a number
     if exact:  # paper numbers: every transcribed digit
         decimals = max(_decimals(mean, decimals), _decimals(std, decimals))
+    if n == 1:
+        return f"{mean:.{decimals}f} (n = 1)"  # one value has no spread: '± 0.0' would claim one
     return f"{mean:.{decimals}f} ± {std:.{decimals}f}"
 
 
@@ -230,7 +242,7 @@ def side_by_side(df: pd.DataFrame) -> pd.DataFrame:
     cells = {}
     for line in df.itertuples(index=False):
         d = _DECIMALS.get(line.metric, 2) if decimals is None else decimals
-        text = _pm(line.ours_mean, line.ours_std, d)
+        text = _pm(line.ours_mean, line.ours_std, d, n=int(line.n))
         if line.metric in published:
             text += f" | {_pm(line.paper_mean, line.paper_std, d, exact=True)}"
         cells[(line.row, line.column, line.metric)] = text
@@ -260,7 +272,11 @@ def format_table(df: pd.DataFrame) -> str:
     name = df.attrs.get("table", "")
     published = set(df.loc[df["paper_mean"].notna(), "metric"])
     metrics = list(dict.fromkeys(df["metric"]))
-    notes = [f"{METRIC_LABELS.get(m, m)}: ours only; {METRIC_NOTES.get(m, 'not in the dissertation')}" for m in metrics if m not in published]
+    episodes = " or ".join(map(str, df.attrs.get("eval_episodes", []))) or "the"
+    notes = [
+        f"{METRIC_LABELS.get(m, m)}: ours only; {METRIC_NOTES.get(m, 'not in the dissertation').format(episodes=episodes)}"
+        for m in metrics if m not in published
+    ]
     return "\n".join(
         [_title(name), "each cell: ours mean ± std | dissertation mean ± std", side_by_side(df).to_string(), provenance(df), *notes]
     )
@@ -295,6 +311,8 @@ def provenance(df: pd.DataFrame) -> str:
                 )
             if outside:
                 text += f"; {len(outside)} cells are not part of the {budget} budget"
+    if "code" in df.attrs:
+        text += "\n" + describe(df.attrs["code"], df.attrs.get("verification"), TABLES[name].experiment if name in TABLES else "")
     if name in PAPER_TABLES:
         text += f"\ndissertation: std over {PAPER_TABLES[name].spread}"
     return text

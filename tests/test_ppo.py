@@ -18,9 +18,7 @@ from cnaplib.ppo import (
     compute_gae,
     evaluate,
     evaluate_episodes,
-    make_batch,
     ppo_loss,
-    ppo_update,
     run_seeds,
     train,
 )

@@ -42,13 +42,25 @@ def test_table_has_the_columns_and_a_line_per_paper_cell(store, name):
     assert (df["budget"] == "quick").all() and (df["n"] == n).all()
 
 
-@pytest.mark.parametrize("name", TABLE_4_1)
-def test_paper_values_are_paper_py(store, name):
-    root, _, _ = store
-    df = report.table(name, results_dir=root).set_index(["row", "column", "metric"])
-    for key, (mean, std) in PAPER[name].items():
-        assert (df.loc[key, "paper_mean"], df.loc[key, "paper_std"]) == (mean, std)
-    ours_only = df.xs("reward-greedy-accuracy", level="metric")
+SPOT_CHECKS = {
+    # A second transcription, by hand from the dissertation's pages, of some cells of every table:
+    # the report's paper columns must give them (cnaplib.paper is the first transcription).
+    "table-4.1.1": {("erdos-renyi", "20x5", "mse"): (0.57, 0.7), ("barabasi-albert", "20x5", "accuracy"): (98.6, 2.2)},
+    "table-4.1.2": {("star", "20x5", "mse"): (2.22, 4.4), ("ladder", "20x5", "accuracy"): (90.1, 5.9)},
+    "table-4.1.3": {("caveman", "50x10", "accuracy"): (98.0, 2.1), ("line", "100x20", "mse"): (2.10, 0.2)},
+    "table-4.2.1": {("xlvin-r", "CartPole-v1", "best-during-training"): (199.6, 0.4),
+                    ("ppo", "Acrobot-v1", "best-during-training"): (-479.1, 20.9)},
+    "table-4.3.1": {("cnap-r", "MountainCarContinuous-v0", "best-during-training"): (63.41, 37.89)},
+    "table-4.3.3": {("cnap-b", "3 steps", "best-during-training"): (40.58, 48.20)},
+}
+
+
+@pytest.mark.parametrize("name", sorted(SPOT_CHECKS))
+def test_paper_columns_agree_with_a_second_transcription(tmp_path, name):
+    df = report.table(name, results_dir=tmp_path).set_index(["row", "column", "metric"])
+    for key, (mean, std) in SPOT_CHECKS[name].items():
+        assert (df.loc[key, "paper_mean"], df.loc[key, "paper_std"]) == (mean, std), key
+    ours_only = df[~df.index.get_level_values("metric").isin(PAPER_TABLES[name].metrics)]
     assert ours_only["paper_mean"].isna().all() and ours_only["paper_std"].isna().all()
 
 
@@ -142,3 +154,42 @@ def test_paper_tables_are_complete():
         assert all(not math.isnan(m) and s >= 0 for m, s in PAPER[name].values())
     assert PAPER["table-4.1.3"][("line", "100x20", "accuracy")] == (87.6, 3.5)
     assert PAPER["table-4.2.1"][("xlvin-b", "CartPole-v1", "best-during-training")] == (186.3, 6.85)
+
+
+def _toy_table(tmp_path, values):
+    """Table 4.2.1 from hand-written results: XLVIN-R on CartPole with the given per-seed values."""
+    from cnaplib.experiments import result_path, runs_of
+    from cnaplib.io import atomic_write_json
+
+    runs = {r.run_id: r for r in runs_of("table-4.2.1", "quick")}
+    for seed, value in enumerate(values):
+        run = runs[f"xlvin-r-CartPole-v1-seed{seed}"]
+        result = {"spec": run.to_dict(), "best-during-training": value, "final": value,
+                  "train": {"eval_means": [value], "episode_returns": [], "total_steps": 1}}
+        atomic_write_json(result_path("table-4.2.1", "quick", run.run_id, tmp_path), result)
+    return runs
+
+
+def test_one_seed_says_n_1_and_a_nan_shows_as_a_value(tmp_path, monkeypatch):
+    from cnaplib.experiments import table_4_2_1
+
+    monkeypatch.setitem(table_4_2_1.EVAL_EPISODES, "quick", 7)  # the declared runs test on 7 episodes
+    _toy_table(tmp_path, [123.4])
+    text = report.format_table(report.table("table-4.2.1", "quick", tmp_path))
+    assert "123.4 (n = 1)" in text and "123.4 ± 0.0" not in text
+    assert "the final policy on 7 fresh test episodes" in text  # what the stored runs used
+    monkeypatch.setitem(table_4_2_1.SEEDS, "quick", (0, 1))
+    _toy_table(tmp_path, [1.0, float("nan")])
+    df = report.table("table-4.2.1", "quick", tmp_path)
+    line = df[(df.row == "xlvin-r") & (df.column == "CartPole-v1") & (df.metric == "final")].iloc[0]
+    assert line.n == 2 and math.isnan(line.ours_mean)
+    cell = report.side_by_side(df).loc["XLVIN-R", "CartPole-v1 final"]
+    assert cell == "NaN"  # not the '—' of a cell with no result
+
+
+def test_csv_rounds_to_six_significant_digits(store, capsys):
+    root, _, _ = store
+    assert main(["report", "table-4.1.1", "--csv", "--results-dir", str(root)]) == 0
+    body = capsys.readouterr().out.splitlines()[1:]
+    numbers = [field for line in body for field in line.split(",")[3:8] if field and field != "nan"]
+    assert numbers and all(len(x.lstrip("-").replace(".", "").lstrip("0")) <= 6 for x in numbers if "e" not in x)

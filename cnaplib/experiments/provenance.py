@@ -17,11 +17,10 @@ from pathlib import Path
 
 LIBRARY_DIR = Path(__file__).resolve().parent.parent
 """the cnaplib package folder"""
-PRESENTATION = ("report.py", "figures.py", "paper.py", "__main__.py", "experiments/verify.py")
+PRESENTATION = ("report.py", "code_report.py", "figures.py", "paper.py", "__main__.py", "experiments/verify.py")
 """library files (relative to :data:`LIBRARY_DIR`) left out of the fingerprint"""
 
 
-@functools.lru_cache(maxsize=None)
 def source_fingerprint(library_dir: Path = LIBRARY_DIR) -> str:
     """sha256 over the path and bytes of every library .py file outside :data:`PRESENTATION`."""
     digest = hashlib.sha256()

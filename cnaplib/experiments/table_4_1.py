@@ -7,8 +7,6 @@ graph, beside a baseline that plans nothing. Tables 4.1.1-4.1.3 are its three si
 
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
 
 from ..mdp import GRAPH_FAMILIES, greedy_policy, random_mdps, stack_mdps, value_iteration_batch
@@ -63,14 +61,10 @@ def _executor_sha256(name: str) -> str | None:
 
 
 def _load_executor(name: str):
-    """The shipped executor ``name`` and its sha256, checked against the weights file itself."""
-    from ..weights import WEIGHTS_DIR, load_pretrained, pretrained_info
+    """The shipped executor ``name`` and its sha256 (``load_pretrained`` checks the file has it)."""
+    from ..weights import load_pretrained, pretrained_info
 
-    recorded = pretrained_info(name)["sha256"]
-    actual = hashlib.sha256((WEIGHTS_DIR / f"{name}.pt").read_bytes()).hexdigest()
-    if actual != recorded:
-        raise RuntimeError(f"{name}.pt has sha256 {actual} but {name}.json records {recorded}: retrain or restore it")
-    return load_pretrained(name), recorded
+    return load_pretrained(name), pretrained_info(name)["sha256"]
 
 
 def _threads_for(size: int):

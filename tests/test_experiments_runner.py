@@ -1,53 +1,21 @@
-"""The runner and results store: one JSON per run, resume, interruption, budgets."""
+"""The runner: one JSON per run, resume, interruption, budgets, and processes sharing a sweep."""
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
+import textwrap
 
-import numpy as np
 import pytest
 
 from cnaplib import __version__, experiments
-from cnaplib.experiments import EXPERIMENTS, Experiment, RunSpec, current_budget, reproduce, table_4_1
+from cnaplib.experiments import current_budget, reproduce
+from cnaplib.experiments.provenance import code_identity
+from cnaplib.experiments.store import try_claim
 from cnaplib.io import read_json
-from cnaplib.mdp import GRAPH_FAMILIES, greedy_policy, random_mdps, value_iteration
-from fixtures_table_4_1 import small_table_4_1, tiny_executor  # noqa: F401 (pytest fixtures)
-
-# --------------------------------------------------------------------------------------------
-# A toy experiment: exercises the runner without any model
-# --------------------------------------------------------------------------------------------
-
-
-class Toy:
-    """Three runs; ``execute`` squares a number, counts its calls and can fail on a chosen run."""
-
-    def __init__(self, fail_on: str | None = None, exc: type[BaseException] = RuntimeError):
-        self.calls: list[str] = []
-        self.fail_on = fail_on
-        self.exc = exc
-
-    def runs(self, budget):
-        return [RunSpec("toy", f"x{i}", {"x": i, "budget": budget}) for i in range(3)]
-
-    def execute(self, run):
-        self.calls.append(run.run_id)
-        if run.run_id == self.fail_on:
-            raise self.exc("simulated interruption")
-        return {"per_item": [run.params["x"] ** 2]}
-
-
-@pytest.fixture
-def toy(monkeypatch):
-    def install(**kwargs):
-        t = Toy(**kwargs)
-        monkeypatch.setitem(EXPERIMENTS, "toy", Experiment("toy", (), t.runs, t.execute))
-        return t
-
-    return install
-
-
-def files(folder):
-    return sorted(p.name for p in folder.iterdir()) if folder.exists() else []
+from toy_experiment import files, toy  # noqa: F401 (pytest fixture)
 
 
 def test_reproduce_writes_one_json_per_run_with_provenance(tmp_path, toy):
@@ -63,6 +31,7 @@ def test_reproduce_writes_one_json_per_run_with_provenance(tmp_path, toy):
     assert r["library_version"] == __version__
     assert r["command"].startswith("python -m cnaplib reproduce toy --budget quick")
     assert r["wall_seconds"] >= 0
+    assert r["code"] == code_identity() and len(r["code"]["fingerprint"]) == 64
     assert t.calls == ["x0", "x1", "x2"]
 
 
@@ -150,40 +119,66 @@ def test_current_budget_reads_the_environment(monkeypatch):
         reproduce("table-4.1", None, "/nonexistent", progress=False)
 
 
+
+
 # --------------------------------------------------------------------------------------------
-# Table 4.1
+# Several processes, one sweep
 # --------------------------------------------------------------------------------------------
 
 
-def test_table_4_1_declares_every_cell():
-    for budget, n in (("quick", 5), ("full", 40)):
-        runs = experiments.runs_of("table-4.1", budget)
-        assert len(runs) == 30
-        cells = {(r.params["family"], r.params["n_states"], r.params["n_actions"]) for r in runs}
-        assert cells == {(f, s, a) for f in GRAPH_FAMILIES for s, a in ((20, 5), (50, 10), (100, 20))}
-        assert {r.params["n_graphs"] for r in runs} == {n}
-        # test graphs never reuse the training seed (0) or the validation seed ([0, 1])
-        assert all(r.params["seed"][0] == 2026 for r in runs)
+def test_a_run_claimed_by_a_live_process_is_left_to_it(tmp_path, toy):
+    t = toy()
+    claim = try_claim(tmp_path / "quick" / "toy" / "x1.json")  # as another process would
+    try:
+        summary = reproduce("toy", "quick", tmp_path, progress=False)
+    finally:
+        claim.release()
+    assert t.calls == ["x0", "x2"] and summary.claimed_elsewhere == {"x1": os.getpid()}
+    assert files(tmp_path / "quick" / "toy") == ["x0.json", "x2.json"]  # and the lock is gone
 
 
-def test_table_4_1_run_records_raw_per_graph_values(tmp_path, small_table_4_1):
-    reproduce("table-4.1", "quick", tmp_path, progress=False, run_ids=["line-20x5"])
-    r = read_json(tmp_path / "quick" / "table-4.1" / "line-20x5.json")
-    n = small_table_4_1
-    per_graph = r["per_graph"]
-    assert {k: len(v) for k, v in per_graph.items()} == {k: n for k in ("mse", "accuracy", "reward-greedy-accuracy", "n_iterations")}
-    assert r["executor"]["name"] == "erdos-renyi-20x5" and len(r["executor"]["sha256"]) == 64
-    assert r["spec"]["params"]["executor_sha256"] == r["executor"]["sha256"]
-    assert r["mean_n_iterations"] == pytest.approx(np.mean(per_graph["n_iterations"]))
-    # the baseline, recomputed one graph at a time with the library's own functions
-    mdps = random_mdps("line", n, 20, 5, seed=[2026, list(GRAPH_FAMILIES).index("line"), 20, 5])
-    expected = [100 * np.mean(greedy_policy(m, np.zeros(20)) == value_iteration(m).policy) for m in mdps]
-    assert per_graph["reward-greedy-accuracy"] == pytest.approx(expected)
-    assert all(0 <= a <= 100 for a in per_graph["accuracy"]) and all(m >= 0 for m in per_graph["mse"])
+def test_a_dead_owners_lock_is_taken_over(tmp_path, toy):
+    folder = tmp_path / "quick" / "toy"
+    folder.mkdir(parents=True)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    (folder / "x1.lock").write_text(dead.stdout)  # a process that died holding x1: no flock remains
+    t = toy()
+    summary = reproduce("toy", "quick", tmp_path, progress=False)
+    assert t.calls == ["x0", "x1", "x2"] and summary.claimed_elsewhere == {}
+    assert files(folder) == ["x0.json", "x1.json", "x2.json"]
 
 
-def test_changed_executor_makes_results_stale(tmp_path, small_table_4_1, monkeypatch):
-    reproduce("table-4.1", "quick", tmp_path, progress=False, run_ids=["star-20x5"])
-    assert "star-20x5" in experiments.load_results("table-4.1", "quick", tmp_path)
-    monkeypatch.setattr(table_4_1, "_executor_sha256", lambda name: "0" * 64)
-    assert "star-20x5" not in experiments.load_results("table-4.1", "quick", tmp_path)
+SWEEP = textwrap.dedent('''
+    import os, sys, time
+    from cnaplib.experiments import EXPERIMENTS, Experiment, RunSpec, reproduce
+
+    log = sys.argv[2]
+
+    def runs(budget):
+        return [RunSpec("sweep", f"r{i}", {"i": i}) for i in range(12)]
+
+    def execute(run):
+        with open(log, "a") as f:  # O_APPEND: one line per execution, from either process
+            f.write(f"{run.run_id} {os.getpid()}\\n")
+        time.sleep(0.15)
+        return {"value": run.params["i"]}
+
+    EXPERIMENTS["sweep"] = Experiment("sweep", (), runs, execute, result_keys=("value",))
+    s = reproduce("sweep", "quick", sys.argv[1], progress=False)
+    print(len(s.executed), len(s.skipped), len(s.claimed_elsewhere))
+''')
+
+
+def test_two_concurrent_processes_share_one_sweep_and_repeat_no_run(tmp_path):
+    script, log = tmp_path / "sweep.py", tmp_path / "executions.log"
+    script.write_text(SWEEP)
+    procs = [subprocess.Popen([sys.executable, str(script), str(tmp_path / "results"), str(log)], stdout=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    outs = [p.communicate(timeout=120)[0].split() for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    executed = [line.split()[0] for line in log.read_text().splitlines()]
+    assert sorted(executed) == sorted(f"r{i}" for i in range(12))  # every run once, none twice
+    assert sum(int(o[0]) for o in outs) == 12
+    assert len({line.split()[1] for line in log.read_text().splitlines()}) == 2  # both did work
+    folder = tmp_path / "results" / "quick" / "sweep"
+    assert files(folder) == sorted(f"r{i}.json" for i in range(12))

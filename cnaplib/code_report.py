@@ -1,0 +1,75 @@
+"""Which code made a table's results, in words: for the report's footnote and the chapters.
+
+Results record their code (:mod:`cnaplib.experiments.provenance`). A report groups the results
+it shows by the code that made them, says which group is the current code, names the commit of
+each other group, and says what the latest verification at the current code found
+(:func:`cnaplib.experiments.verify`). Results written before results recorded their code are
+named by the commit that first added their files to the repository.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+from .experiments.provenance import code_identity, first_commits
+from .experiments.verify import verification_log
+
+
+def _commit(code: dict) -> str:
+    sha = (code.get("commit") or "no git commit")[:7]
+    return sha + (" with uncommitted changes" if code.get("dirty") else "")
+
+
+def code_summary(results: dict[str, dict], folder: Path) -> dict:
+    """Counts of the results made by the current code, by other recorded code, and by unrecorded code.
+
+    ``results``: run id -> stored result; ``folder``: where their files are.
+    """
+    current = code_identity()["fingerprint"]
+    other: Counter = Counter()
+    legacy: Counter = Counter()
+    n_current = 0
+    added = None
+    for run_id, result in results.items():
+        code = result.get("code")
+        if code is None:
+            added = first_commits(folder) if added is None else added
+            legacy[added.get(f"{run_id}.json", "an uncommitted file")] += 1
+        elif code.get("fingerprint") == current:
+            n_current += 1
+        else:
+            other[_commit(code)] += 1
+    return {"n": len(results), "current": n_current, "other": dict(other), "unrecorded": dict(legacy)}
+
+
+def latest_verification(name: str, budget: str, results_dir: Path) -> dict | None:
+    """The latest verification log entry made at the current code, if any."""
+    current = code_identity()["fingerprint"]
+    entries = [e for e in verification_log(name, budget, results_dir) if e.get("code", {}).get("fingerprint") == current]
+    return entries[-1] if entries else None
+
+
+def describe(summary: dict, verification: dict | None = None, experiment: str = "") -> str:
+    """One line: 'code: all 60 results made by the current code' or what made which."""
+    n = summary["n"]
+    if n == 0:
+        return "code: no results"
+    if summary["current"] == n:
+        text = f"code: all {n} results made by the current code"
+    else:
+        parts = []
+        if summary["current"]:
+            parts.append(f"{summary['current']} by the current code")
+        for commit, count in sorted(summary["other"].items()):
+            parts.append(f"{count} by earlier code (commit {commit})")
+        for commit, count in sorted(summary["unrecorded"].items()):
+            parts.append(f"{count} by earlier code that was not recorded (files first committed in {commit})")
+        text = f"code: of {n} results, " + "; ".join(parts)
+    if verification is not None:
+        outcomes = verification.get("outcomes", [])
+        same = sum(bool(o.get("identical")) for o in outcomes)
+        text += f"; verify at the current code ({verification.get('at', '?')[:10]}): {same} of {len(outcomes)} sampled runs identical"
+    elif summary["current"] < n and experiment:
+        text += f"; `python -m cnaplib verify {experiment}` reruns a sample at the current code"
+    return text

@@ -1,0 +1,113 @@
+"""verify: rerun stored runs at the current code and compare bit for bit; provenance of results."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cnaplib import report
+from cnaplib.__main__ import main
+from cnaplib.code_report import code_summary, describe
+from cnaplib.experiments import reproduce, verify
+from cnaplib.experiments.provenance import PRESENTATION, code_identity, source_fingerprint
+from cnaplib.experiments.verify import first_difference, verification_log
+from cnaplib.io import read_json
+from fixtures_table_4_1 import small_table_4_1, tiny_executor  # noqa: F401 (pytest fixtures)
+from toy_experiment import toy  # noqa: F401 (pytest fixture)
+
+
+def test_first_difference_names_the_key_and_ignores_only_times_and_provenance():
+    stored = {"spec": {"run_id": "a"}, "wall_seconds": 1.0, "code": {"commit": "x"}, "train": {"curve": [1.0, 2.0], "wall_time_s": 3.0}}
+    fresh = {"spec": {"run_id": "a"}, "wall_seconds": 9.0, "code": {"commit": "y"}, "train": {"curve": [1.0, 2.0], "wall_time_s": 4.0}}
+    assert first_difference(stored, fresh) is None
+    fresh["train"]["curve"][1] = 2.0000000000000004  # one ulp: bit for bit means bit for bit
+    assert first_difference(stored, fresh) == "train.curve[1]"
+    assert first_difference({"a": [1, 2]}, {"a": [1]}) == "a (length 2 vs 1)"
+    assert first_difference({"a": float("nan")}, {"a": float("nan")}) is None
+    assert first_difference({"a": 1}, {"a": 1.0}) == "a"  # an int became a float
+    assert first_difference({"a": 1}, {"b": 1}) == "a"
+
+
+def test_verify_finds_identical_reruns_and_logs_them(tmp_path, toy):
+    toy()
+    reproduce("toy", "quick", tmp_path, progress=False)
+    outcomes = verify("toy", 2, "quick", tmp_path, seed=0, progress=False)
+    assert len(outcomes) == 2 and all(o.identical for o in outcomes)
+    assert all(o.stored_code == code_identity() for o in outcomes)
+    (entry,) = verification_log("toy", "quick", tmp_path)
+    assert entry["code"] == code_identity() and [o["run_id"] for o in entry["outcomes"]] == [o.run_id for o in outcomes]
+
+
+def test_verify_finds_a_changed_result(tmp_path, toy):
+    toy()
+    reproduce("toy", "quick", tmp_path, progress=False)
+    path = tmp_path / "quick" / "toy" / "x2.json"
+    result = read_json(path)
+    result["per_item"] = [5]  # the code now gives 4
+    path.write_text(json.dumps(result))
+    (outcome,) = verify("toy", 1, "quick", tmp_path, runs="x2", progress=False)
+    assert not outcome.identical and outcome.first_difference == "per_item[0]"
+    assert (outcome.stored_value, outcome.fresh_value) == (5, 4)
+
+
+def test_verify_cli_prints_per_run_and_exits_1_on_a_difference(tmp_path, toy, capsys):
+    toy()
+    reproduce("toy", "quick", tmp_path, progress=False)
+    assert main(["verify", "toy", "--sample", "3", "--budget", "quick", "--results-dir", str(tmp_path), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert out.count(": identical") == 3 and "3 of 3 sampled runs reproduce bit for bit" in out
+    path = tmp_path / "quick" / "toy" / "x0.json"
+    result = read_json(path)
+    result["per_item"] = [1]
+    path.write_text(json.dumps(result))
+    assert main(["verify", "toy", "--runs", "x0", "--budget", "quick", "--results-dir", str(tmp_path), "--quiet"]) == 1
+    assert "x0: DIFFERENT at per_item[0]: stored 1, rerun 0" in capsys.readouterr().out
+
+
+def test_verify_with_nothing_to_verify_is_a_usage_error(tmp_path, toy, capsys):
+    toy()
+    with pytest.raises(SystemExit) as e:
+        main(["verify", "toy", "--budget", "quick", "--results-dir", str(tmp_path)])
+    assert e.value.code == 2 and "no stored quick results" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="sample must be a positive integer, got 0"):
+        verify("toy", 0, "quick", tmp_path)
+
+
+def test_the_fingerprint_follows_the_computing_source_only(tmp_path):
+    library = tmp_path / "lib"
+    (library / "experiments").mkdir(parents=True)
+    (library / "mdp.py").write_text("x = 1\n")
+    (library / "report.py").write_text("y = 1\n")
+    first = source_fingerprint(library)
+    (library / "report.py").write_text("y = 2\n")  # presentation cannot change a number
+    assert source_fingerprint(library) == first and "report.py" in PRESENTATION
+    (library / "mdp.py").write_text("x = 2\n")
+    assert source_fingerprint(library) != first
+
+
+def test_report_marks_results_made_by_other_code(tmp_path, small_table_4_1):
+    reproduce("table-4.1", "quick", tmp_path, progress=False, run_ids=["erdos-renyi-20x5", "barabasi-albert-20x5"])
+    text = report.format_table(report.table("table-4.1.1", "quick", tmp_path))
+    assert "code: all 2 results made by the current code" in text
+    path = tmp_path / "quick" / "table-4.1" / "erdos-renyi-20x5.json"
+    result = read_json(path)
+    result["code"] = {"fingerprint": "0" * 64, "commit": "abcdef0123", "dirty": True}
+    path.write_text(json.dumps(result))
+    legacy = tmp_path / "quick" / "table-4.1" / "barabasi-albert-20x5.json"
+    result = read_json(legacy)
+    del result["code"]  # as results written before they recorded their code
+    legacy.write_text(json.dumps(result))
+    text = report.format_table(report.table("table-4.1.1", "quick", tmp_path))
+    assert "1 by earlier code (commit abcdef0 with uncommitted changes)" in text
+    assert "1 by earlier code that was not recorded" in text
+    assert "python -m cnaplib verify table-4.1" in text
+
+
+def test_describe_reports_the_latest_verification():
+    summary = {"n": 5, "current": 0, "other": {"abc1234": 5}, "unrecorded": {}}
+    entry = {"at": "2026-12-15T01:00:00+00:00", "outcomes": [{"identical": True}, {"identical": False}]}
+    assert describe(summary, entry) == (
+        "code: of 5 results, 5 by earlier code (commit abc1234); verify at the current code (2026-12-15): 1 of 2 sampled runs identical"
+    )
+    assert describe(code_summary({}, None)) == "code: no results"
