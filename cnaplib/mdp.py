@@ -14,9 +14,12 @@ from typing import Callable
 import networkx as nx
 import numpy as np
 
-from .checks import check_positive_int
+from .checks import check_discount, check_indices, check_positive_int, check_positive_number
 
 SeedLike = int | np.random.Generator | np.random.SeedSequence | None
+
+ROW_SUM_TOLERANCE = 1e-6
+"""how far from 1 a row of transition probabilities may sum (TabularMDP and value_iteration_batch)"""
 
 # --------------------------------------------------------------------------------------------
 # The MDP container
@@ -56,15 +59,13 @@ class TabularMDP:
             a, s, t = np.argwhere(p < 0)[0]
             raise ValueError(f"transitions must be non-negative, got transitions[{a}, {s}, {t}] = {p[a, s, t]}")
         row_sums = p.sum(axis=2)
-        bad = np.abs(row_sums - 1.0) > 1e-6
+        bad = np.abs(row_sums - 1.0) > ROW_SUM_TOLERANCE
         if bad.any():
             a, s = np.argwhere(bad)[0]
             raise ValueError(
                 f"each row transitions[a, s, :] must sum to 1, got transitions[{a}, {s}, :].sum() = {row_sums[a, s]}"
             )
-        gamma = float(self.gamma)
-        if not (0.0 <= gamma < 1.0):  # also rejects NaN
-            raise ValueError(f"gamma must satisfy 0 <= gamma < 1, got {self.gamma!r}")
+        gamma = check_discount("gamma", self.gamma)  # a number (numpy floats too; not a bool or a string)
         object.__setattr__(self, "gamma", gamma)
 
     @property
@@ -392,9 +393,51 @@ class BatchValueIterationResult:
 
 
 def _check_vi_args(eps, max_iters):
-    if not (isinstance(eps, (int, float)) and eps > 0):
-        raise ValueError(f"eps must be a positive number, got {eps!r}")
+    check_positive_number("eps", eps)
     check_positive_int("max_iters", max_iters)
+
+
+def _numeric_array(name: str, value) -> np.ndarray:
+    """``value`` as a float64 array, if it holds real numbers (not bools, strings or objects)."""
+    a = np.asarray(value)
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be an array of real numbers, got dtype {a.dtype}: {value!r}")
+    return a.astype(np.float64, copy=False)
+
+
+def _check_batch(p, r, gamma) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays of :func:`value_iteration_batch`, checked: stochastic p, finite r, 0 <= gamma < 1."""
+    p, r = _numeric_array("p", p), _numeric_array("r", r)
+    if p.ndim != 4 or p.shape[2] != p.shape[3]:
+        raise ValueError(f"p must have shape (B, A, S, S), got {p.shape}")
+    n_batch, n_actions, n_states = p.shape[:3]
+    if r.shape != (n_batch, n_states, n_actions):
+        raise ValueError(f"r must have shape (B, S, A) = {(n_batch, n_states, n_actions)} to match p {p.shape}, got {r.shape}")
+    if not np.isfinite(r).all():
+        i = tuple(int(j) for j in np.argwhere(~np.isfinite(r))[0])
+        raise ValueError(f"r must be finite, got r[{', '.join(map(str, i))}] = {r[i]}")
+    if not (p >= 0).all():  # also catches NaN
+        i = tuple(int(j) for j in np.argwhere(~(p >= 0))[0])
+        raise ValueError(f"p must hold probabilities (non-negative), got p[{', '.join(map(str, i))}] = {p[i]}")
+    row_sums = p.sum(axis=3)
+    bad = np.abs(row_sums - 1.0) > ROW_SUM_TOLERANCE
+    if bad.any():
+        b, a, s = np.argwhere(bad)[0]
+        raise ValueError(
+            f"each row p[b, a, s, :] must sum to 1 (within {ROW_SUM_TOLERANCE}), got "
+            f"p[{b}, {a}, {s}, :].sum() = {row_sums[b, a, s]}"
+        )
+    if np.ndim(gamma) == 0:  # one discount for the whole batch
+        check_discount("gamma", gamma)
+        return p, r, gamma
+    g = _numeric_array("gamma", gamma)
+    if g.shape != (n_batch,):
+        raise ValueError(f"gamma must be a number or an array of shape (B,) = ({n_batch},), got shape {g.shape}")
+    bad_g = ~((g >= 0.0) & (g < 1.0))  # also catches NaN
+    if bad_g.any():
+        b = int(np.argmax(bad_g))
+        raise ValueError(f"gamma must be numbers with 0 <= gamma < 1, got gamma[{b}] = {g[b]!r}")
+    return p, r, g
 
 
 def value_iteration_batch(
@@ -405,10 +448,17 @@ def value_iteration_batch(
     An MDP stops at the first T with ``max_s |V_T(s) - V_{T-1}(s)| < eps``; then
     ``max_s |V_T(s) - V*(s)| <= gamma * eps / (1 - gamma)``. All MDPs advance together in one
     einsum per sweep; there is no loop over MDPs or states.
+
+    ``p`` must be stochastic (non-negative rows summing to 1 within ``ROW_SUM_TOLERANCE``), ``r``
+    finite and ``gamma`` (one number, or one per MDP) in [0, 1): else ValueError.
     """
     _check_vi_args(eps, max_iters)
-    p = np.asarray(p, dtype=np.float64)
-    r = np.asarray(r, dtype=np.float64)
+    p, r, gamma = _check_batch(p, r, gamma)
+    return _value_iteration_batch(p, r, gamma, eps, max_iters)
+
+
+def _value_iteration_batch(p, r, gamma, eps, max_iters) -> BatchValueIterationResult:
+    """:func:`value_iteration_batch` on arguments already checked."""
     n_batch, n_states = r.shape[0], r.shape[1]
     v = np.zeros((n_batch, n_states))
     trace = [v]
@@ -434,7 +484,8 @@ def value_iteration(mdp: TabularMDP, *, eps: float = 1e-4, max_iters: int = 10_0
     """Value iteration on one MDP (algorithm 1); returns the trace V_0..V_T and the greedy policy."""
     if not isinstance(mdp, TabularMDP):
         raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
-    res = value_iteration_batch(mdp.transitions[None], mdp.rewards[None], mdp.gamma, eps=eps, max_iters=max_iters)
+    _check_vi_args(eps, max_iters)  # the MDP itself was checked when it was made
+    res = _value_iteration_batch(mdp.transitions[None], mdp.rewards[None], mdp.gamma, eps, max_iters)
     return res[0]
 
 
@@ -445,7 +496,13 @@ def greedy_policy(mdp: TabularMDP, values: np.ndarray) -> np.ndarray:
 
 
 def policy_values(mdp: TabularMDP, policy: np.ndarray) -> np.ndarray:
-    """Exact V^pi of a deterministic policy: solve (I - gamma P_pi) V = r_pi."""
+    """Exact V^pi of a deterministic policy: solve (I - gamma P_pi) V = r_pi.
+
+    ``policy`` (S,) holds one action index in ``range(A)`` per state: else ValueError.
+    """
+    if not isinstance(mdp, TabularMDP):
+        raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
+    policy = check_indices("policy", policy, mdp.n_actions, (mdp.n_states,))
     s = np.arange(mdp.n_states)
     p_pi = mdp.transitions[policy, s, :]  # (S, S)
     r_pi = mdp.rewards[s, policy]

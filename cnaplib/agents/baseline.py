@@ -18,8 +18,25 @@ from .actions import action_nvec
 from .encoder import EMBEDDING_DIM, HIDDEN_DIM, ConvEncoder, Encoder, layer_init
 
 
-def _as_obs(obs) -> torch.Tensor:
-    return torch.as_tensor(obs, dtype=torch.float32)
+def _as_obs(obs, name: str = "obs") -> torch.Tensor:
+    """Observations as a float32 tensor; ValueError naming ``name`` if any is NaN or infinite.
+
+    One ``isfinite(...).all()`` per call; the tensor itself is what ``torch.as_tensor`` gives.
+    """
+    x = torch.as_tensor(obs, dtype=torch.float32)
+    if not bool(torch.isfinite(x).all()):
+        raise ValueError(_non_finite_message(name, x))
+    return x
+
+
+def _non_finite_message(name: str, x: torch.Tensor) -> str:
+    bad = ~torch.isfinite(x)
+    where = tuple(int(i) for i in torch.nonzero(bad)[0]) if x.dim() else ()
+    index = f"[{', '.join(map(str, where))}]" if where else ""
+    return (
+        f"{name} must be finite (no NaN or inf, as float32), got {int(bad.sum())} non-finite "
+        f"value(s) in a tensor of shape {tuple(x.shape)}, first {name}{index} = {x[where].item()}"
+    )
 
 
 

@@ -17,6 +17,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from cnaplib.checks import check_indices
+
 CLASSIC_ENV_IDS = ("CartPole-v1", "Acrobot-v1", "MountainCar-v0")
 """The environments of appendix A.4.1; each has a batched numpy version for fast evaluation."""
 
@@ -67,7 +69,10 @@ class _BatchedClassicEnv(gym.vector.VectorEnv):
         return self._obs(), {}
 
     def step(self, actions):
-        self.state, reward, terminated = self._dynamics(self.state, np.asarray(actions))
+        """One step of every copy; ``actions`` (num_envs,) integers in ``range(n)`` (else ValueError)."""
+        actions = check_indices("actions", actions, self.single_action_space.n, (self.num_envs,))
+        actions = actions.astype(np.int64, copy=False)  # uint8 - 1 would wrap in MountainCar's force
+        self.state, reward, terminated = self._dynamics(self.state, actions)
         self.steps += 1
         truncated = self.steps >= self.max_episode_steps
         for i in np.flatnonzero(self.prev_done):  # copies that ended last step start again now
@@ -159,6 +164,25 @@ class MountainCarVectorEnv(_BatchedClassicEnv):
         return self.state.astype(np.float32)
 
 
+class CheckedDiscreteActions(gym.vector.VectorActionWrapper):
+    """A batched environment of Discrete copies that refuses bad actions with a ValueError.
+
+    gymnasium's numpy CartPole only asserts its actions (an AssertionError, gone under
+    ``python -O``, where -1 or 5 then push the cart like 0 or 1); this checks them as our own
+    batched environments do: ``(num_envs,)`` integers in ``range(n)``, one vectorised check.
+    """
+
+    def __init__(self, env: gym.vector.VectorEnv):
+        super().__init__(env)
+        space = env.single_action_space
+        if not isinstance(space, gym.spaces.Discrete) or space.start != 0:
+            raise ValueError(f"env must have a Discrete(n) single_action_space starting at 0, got {space}")
+        self._n = int(space.n)
+
+    def actions(self, actions):
+        return check_indices("actions", actions, self._n, (self.num_envs,)).astype(np.int64, copy=False)
+
+
 BATCHED_ENVS: dict[str, Callable[..., gym.vector.VectorEnv]] = {
     "Acrobot-v1": AcrobotVectorEnv,
     "MountainCar-v0": MountainCarVectorEnv,
@@ -210,6 +234,11 @@ def make_vector_env(
             envs = BATCHED_ENVS[env_id](n_envs, **kwargs)
         else:
             envs = gym.make_vec(env_id, n_envs, "vector_entry_point", wrappers=wrappers, **kwargs)
+            space = envs.single_action_space
+            if isinstance(space, gym.spaces.Discrete) and space.start == 0 and not isinstance(
+                envs.unwrapped, _BatchedClassicEnv
+            ):  # gymnasium's numpy CartPole: bad actions get a ValueError, as in ours
+                envs = CheckedDiscreteActions(envs)
         actual = envs.metadata.get("autoreset_mode")
         if autoreset_mode is not None and actual != autoreset_mode:
             raise ValueError(

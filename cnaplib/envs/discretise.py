@@ -40,9 +40,24 @@ class DiscretiseActions(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.action_space = spaces.Discrete(self.n_bins) if n_dims == 1 else spaces.MultiDiscrete([self.n_bins] * n_dims)
 
     def action(self, action):
-        """Bins (a scalar, or one per dimension) -> the continuous action at their centres."""
-        bins = np.asarray(action, dtype=np.int64).reshape(-1)
-        if bins.shape[0] != self.centres.shape[0] or (bins < 0).any() or (bins >= self.n_bins).any():
-            raise ValueError(f"action must be {self.centres.shape[0]} bin(s) in [0, {self.n_bins}), got {action!r}")
+        """Bins (a scalar, or one per dimension) -> the continuous action at their centres.
+
+        A bin is an integer in ``[0, n_bins)``: a Python or numpy integer, an integer array, or a
+        whole float (2.0). Anything else (2.7, NaN, True, a string) is a ValueError, not truncated.
+        """
+        a = np.asarray(action)
+        if a.dtype.kind == "f":  # whole floats are bins; 2.7, NaN and inf are not
+            ok = bool(np.isfinite(a).all() and (a == np.floor(a)).all())
+        else:  # integer types; bools (dtype kind "b"), strings and objects are refused
+            ok = a.dtype.kind in "iu" and not (
+                isinstance(action, (list, tuple)) and any(isinstance(x, (bool, np.bool_)) for x in action)
+            )
+        ok = ok and a.size == self.centres.shape[0] and bool(((a >= 0) & (a < self.n_bins)).all())
+        if not ok:
+            raise ValueError(
+                f"action must be {self.centres.shape[0]} bin(s) in [0, {self.n_bins}): integer bin "
+                f"indices (one per action dimension), got {action!r}"
+            )
+        bins = a.astype(np.int64).reshape(-1)
         box = self.env.action_space
         return self.centres[np.arange(len(bins)), bins].reshape(box.shape).astype(box.dtype)

@@ -177,7 +177,7 @@ def _vin_split(data, split: str, path) -> tuple[list[Maze], dict[str, int]]:
     walls_all = images[:, 0] != 0
     # The goal is the cell with the largest value of channel 1: the VIN generator writes 10 there
     # and 0 elsewhere; a one-hot channel works the same way.
-    goal_img = images[:, 1].reshape(n, -1)
+    goal_img = images[:, 1].reshape(n, images.shape[2] * images.shape[3])  # (not -1: n may be 0)
     flat_goal = goal_img.argmax(axis=1)
     goal_unique = (goal_img == goal_img.max(axis=1, keepdims=True)).sum(axis=1) == 1
     h, w = images.shape[2:]
@@ -217,7 +217,8 @@ def load_vin_mazes(path: str | os.PathLike) -> tuple[list[Maze], list[Maze]]:
     maze, duplicates kept. Samples that make no valid maze (a start on a wall, an unreachable
     goal, ...) are skipped, with one warning per split that counts them by reason.
 
-    Raises FileNotFoundError for a missing file, ValueError for a file that is not such an archive.
+    Raises FileNotFoundError for a missing file, ValueError for a file that is not such an archive
+    or where a split has no valid maze at all.
     """
     path = os.fspath(path)
     if not os.path.isfile(path):
@@ -240,6 +241,16 @@ def load_vin_mazes(path: str | os.PathLike) -> tuple[list[Maze], list[Maze]]:
         splits = []
         for split in ("train", "test"):
             mazes, skipped = _vin_split(data, split, path)
+            if not mazes:
+                k_img = _VIN_KEYS[split][0]
+                n = sum(skipped.values())
+                what = f"it has no samples ({k_img} is empty)" if n == 0 else (
+                    f"none of its {n} samples makes a valid maze (skipped, by reason: {skipped})"
+                )
+                raise ValueError(
+                    f"path={path!r} holds no valid {split} maze: {what}; each split needs at least one "
+                    "sample whose start is a road cell, other than the goal, that can reach a unique goal"
+                )
             if skipped:
                 warnings.warn(
                     f"{path}: skipped {sum(skipped.values())} {split} samples that make no valid maze: {skipped}",

@@ -2,7 +2,8 @@
 
 Each executor is a state dict ``NAME.pt`` beside a ``NAME.json`` that records the command, seed,
 library version, training time and the accuracy it reached on fresh graphs. ``python -m cnaplib
-train-executor NAME`` remakes one; :func:`load_pretrained` loads one (``weights_only=True``).
+train-executor NAME`` remakes one; :func:`load_pretrained` loads one (``weights_only=True``),
+after checking its bytes against the ``sha256`` its JSON records.
 """
 
 from __future__ import annotations
@@ -140,14 +141,44 @@ def pretrained_info(name: str, weights_dir: str | Path = WEIGHTS_DIR) -> dict:
     return read_json(path)
 
 
+def _restore_hint(name: str, path: Path) -> str:
+    return (
+        f"restore it from git (git checkout -- {path}) or remake it with: python -m cnaplib "
+        f"train-executor {name}"
+    )
+
+
 def load_pretrained(name: str, weights_dir: str | Path = WEIGHTS_DIR) -> ValueIterationExecutor:
-    """The shipped executor ``name`` (one of ``PRETRAINED``), in eval mode."""
+    """The shipped executor ``name`` (one of ``PRETRAINED``), in eval mode.
+
+    Where ``NAME.json`` records a ``sha256``, the bytes of ``NAME.pt`` must have it (checked on
+    every load); a file that differs, or that is no state dict of this executor, is a ValueError
+    that names the file and how to restore it.
+    """
     spec = _check_name(name)
     path = Path(weights_dir) / f"{name}.pt"
     if not path.exists():
         raise FileNotFoundError(f"no pretrained executor {name!r} at {path}; make it with: python -m cnaplib train-executor {name}")
+    data = path.read_bytes()
+    info_path = Path(weights_dir) / f"{name}.json"
+    recorded = read_json(info_path).get("sha256") if info_path.exists() else None
+    if recorded is not None:
+        actual = hashlib.sha256(data).hexdigest()
+        if actual != recorded:
+            raise ValueError(
+                f"weights file {path} has sha256 {actual}, but {info_path} records sha256 {recorded}: "
+                f"the file is corrupt or was changed; {_restore_hint(name, path)}"
+            )
     executor = ValueIterationExecutor(spec.config)
-    executor.load_state_dict(torch.load(path, weights_only=True))
+    try:
+        executor.load_state_dict(torch.load(io.BytesIO(data), weights_only=True))
+    except Exception as e:
+        first_line = (str(e).strip().splitlines() or [""])[0]  # torch's own advice (weights_only=False) is left out
+        reason = type(e).__name__ + (f": {first_line}" if first_line and len(first_line) <= 100 else "")
+        raise ValueError(
+            f"weights file {path} is corrupt: it is not a state dict of the {name!r} executor "
+            f"({reason}); {_restore_hint(name, path)}"
+        ) from e
     return executor.eval()
 
 
