@@ -63,8 +63,10 @@ def describe(summary: dict, verification: dict | None = None, experiment: str = 
             parts.append(f"{summary['current']} by the current code")
         for commit, count in sorted(summary["other"].items()):
             parts.append(f"{count} by earlier code (commit {commit})")
-        for commit, count in sorted(summary["unrecorded"].items()):
-            parts.append(f"{count} by earlier code that was not recorded (files first committed in {commit})")
+        unrecorded = summary["unrecorded"]
+        if unrecorded:
+            commits = ", ".join(c if len(unrecorded) == 1 else f"{c} ({k})" for c, k in sorted(unrecorded.items()))
+            parts.append(f"{sum(unrecorded.values())} by earlier code that was not recorded (files first committed in {commits})")
         text = f"code: of {n} results, " + "; ".join(parts)
     if verification is not None:
         outcomes = verification.get("outcomes", [])

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from .code_report import code_summary, describe, latest_verification
 from .experiments import RESULTS_DIR, check_budget, load_results, runs_of
 from .paper import FIGURE_READINGS
 
@@ -50,8 +51,10 @@ def figure_data(name: str, budget: str | None = None, results_dir: str | Path = 
         for record in result["curriculum"]:
             curriculum.append({"seed": seed, **{k: v for k, v in record.items() if k != "success_curve"}})
     out = {"r2": pd.DataFrame(r2), "success": pd.DataFrame(success), "curriculum": pd.DataFrame(curriculum)}
+    code = code_summary(results, Path(results_dir) / budget / name)
+    verification = latest_verification(name, budget, Path(results_dir))
     for df in out.values():
-        df.attrs.update(figure=name, budget=budget, n_seeds=len(results))
+        df.attrs.update(figure=name, budget=budget, n_seeds=len(results), code=code, verification=verification)
     return out
 
 
@@ -111,6 +114,7 @@ def summary_text(data: dict[str, pd.DataFrame]) -> str:
         grid.to_string(),
         "curriculum: PPO updates per level (mean over seeds), seeds that passed the 95% threshold, training-maze success:",
         levels.round(3).to_string(),
+        *([describe(r2.attrs["code"], r2.attrs.get("verification"), r2.attrs.get("figure", ""))] if "code" in r2.attrs else []),
     ])
 
 

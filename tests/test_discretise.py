@@ -12,7 +12,9 @@ from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 from cnaplib.distributions import factorised_categorical
-from cnaplib.envs import DiscretiseActions, bin_centres
+from cnaplib.envs import DiscretiseActions, bin_centres, quiet_mujoco
+
+quiet_mujoco()  # HalfCheetah-v5 below: no MUJOCO_LOG.TXT where pytest runs, no settotalmass notice
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering, should anything render
 

@@ -36,6 +36,7 @@ from cnaplib.envs.continuous import (  # registers cnaplib/DiscretisedMountainCa
     DISCRETISED_MCC_ID,
     DiscretisedMountainCarContinuousVectorEnv,
     make_discretised_mountain_car,
+    quiet_mujoco,
 )
 
 __all__ = [
@@ -44,6 +45,7 @@ __all__ = [
     "DISCRETISED_MCC_ID",
     "DiscretisedMountainCarContinuousVectorEnv",
     "make_discretised_mountain_car",
+    "quiet_mujoco",
     "BATCHED_ENVS",
     "CLASSIC_ENV_IDS",
     "DISSERTATION_ENV_KWARGS",

@@ -18,6 +18,8 @@ bit (``tests/test_continuous.py`` checks this step by step).
 
 from __future__ import annotations
 
+import sys
+
 import gymnasium as gym
 import numpy as np
 
@@ -91,6 +93,30 @@ class DiscretisedMountainCarContinuousVectorEnv(_BatchedClassicEnv):
 
     def _obs(self):
         return self.state.astype(_F32)
+
+
+def quiet_mujoco() -> None:
+    """Route MuJoCo's warnings to ``sys.stderr``, write no ``MUJOCO_LOG.TXT``, and drop one warning.
+
+    MuJoCo, the physics of gymnasium's ``*-v5`` environments, prints each warning from C (past
+    Python's ``warnings``) and appends it to ``MUJOCO_LOG.TXT`` in the working folder. The one dropped
+    is MuJoCo 4's deprecation of the compiler attribute ``settotalmass``: gymnasium's own
+    ``half_cheetah.xml`` sets it, so every HalfCheetah-v5 prints it; the model compiles as before.
+    Call this before making a MuJoCo environment. It imports ``mujoco`` (about 0.4 s), which is why
+    importing this module does not.
+    """
+    import mujoco
+
+    config = mujoco.MjLogConfig.get()
+    config.logto_file = False  # errors too: they still raise, without the file
+    config.set()
+
+    # Called from C, where an exception aborts the process (warnings.warn would under -W error).
+    def warn(message: str) -> None:
+        if "'settotalmass' is deprecated" not in message:
+            print(f"MuJoCo warning: {message}", file=sys.stderr)
+
+    mujoco.set_mju_user_warning(warn)
 
 
 if DISCRETISED_MCC_ID not in gym.registry:
