@@ -17,3 +17,4 @@ parts:
     chapters:
       - file: book/appendix_graph_families
       - file: book/appendix_hyperparameters
+      - file: book/appendix_provenance

@@ -12,8 +12,9 @@ from cnaplib.executor import (
     evaluate_executor,
     train_executor,
 )
-from cnaplib.mdp import greedy_policy, random_mdp, random_mdps, value_iteration
-from cnaplib.weights import PRETRAINED, load_pretrained, pretrained_info, validate
+from cnaplib.mdp import TabularMDP, greedy_policy, random_mdp, random_mdps, value_iteration
+from cnaplib.threads import torch_threads
+from cnaplib.weights import PRETRAINED, load_pretrained, pretrained_info
 
 
 def messages_edge_by_edge(layer, h, adjacency, edge_h):
@@ -126,22 +127,94 @@ def test_rollout_length_and_metrics():
     assert scores.accuracy[0] == pytest.approx(100 * np.mean(greedy_policy(mdp, v) == vi.policy))
 
 
+def optimal_q(mdp):
+    """Q* by policy iteration, each policy evaluated exactly by a linear solve.
+
+    A ground truth of its own: no value iteration, no ``bellman_q``, no executor scoring code.
+    """
+    s = np.arange(mdp.n_states)
+    policy = np.zeros(mdp.n_states, dtype=np.int64)
+    for _ in range(1000):
+        v = np.linalg.solve(np.eye(mdp.n_states) - mdp.gamma * mdp.transitions[policy, s], mdp.rewards[s, policy])
+        q = mdp.rewards + mdp.gamma * np.einsum("ast,t->sa", mdp.transitions, v)
+        better = q.max(axis=1) > q[s, policy] + 1e-12
+        if not better.any():
+            return q
+        policy = np.where(better, q.argmax(axis=1), policy)
+    raise AssertionError("policy iteration did not converge")
+
+
+def independent_scores(executor, mdps):
+    """Per graph: the % of states whose greedy action for the executor's values is optimal under
+    Q*, and the MSE of those values against value iteration's V_T.
+
+    The protocol of section 4.1: the executor runs from V_0 = 0 for as many steps T as value
+    iteration needs to converge to ``eps``, one graph at a time (on one thread: many small steps).
+    """
+    accuracy, mse = [], []
+    for mdp in mdps:
+        vi = value_iteration(mdp, eps=executor.config.eps)
+        with torch_threads(1):
+            v = executor.predict_values(mdp, vi.n_iterations)[-1].astype(np.float64)
+        q_star = optimal_q(mdp)
+        bound = mdp.gamma * executor.config.eps / (1 - mdp.gamma)  # V_T is that close to V*
+        assert np.abs(vi.values[-1] - q_star.max(axis=1)).max() <= bound + 1e-9
+        greedy = (mdp.rewards + mdp.gamma * np.einsum("ast,t->sa", mdp.transitions, v)).argmax(axis=1)
+        optimal = q_star[np.arange(mdp.n_states), greedy] >= q_star.max(axis=1) - 1e-6  # ties are optimal too
+        accuracy.append(100.0 * optimal.mean())
+        mse.append(np.mean((v - vi.values[-1]) ** 2))
+    return np.array(accuracy), np.array(mse)
+
+
+def test_independent_scores_on_a_hand_computed_mdp():
+    """Two states, two actions, gamma 0.5: from 0, action 1 pays 1 and moves to the absorbing
+    state 1; action 0 pays 0 and stays. State 1 pays 2 per step for either action.
+    V*(1) = 2 / (1 - 0.5) = 4, Q*(0, 1) = 1 + 0.5 * 4 = 3, and Q*(0, 0) = 0.5 V*(0) = 1.5."""
+    p = np.zeros((2, 2, 2))
+    p[0, 0, 0] = p[1, 0, 1] = p[:, 1, 1] = 1.0
+    mdp = TabularMDP(p, np.array([[0.0, 1.0], [2.0, 2.0]]), 0.5)
+    np.testing.assert_allclose(optimal_q(mdp), [[1.5, 3.0], [4.0, 4.0]])
+
+    class Fixed:  # an "executor" that predicts the given values whatever the step
+        config = ExecutorConfig()
+
+        def __init__(self, v):
+            self.v = np.asarray(v, dtype=np.float64)
+
+        def predict_values(self, mdp, n_steps):
+            return np.stack([self.v] * (n_steps + 1))
+
+    v_t = value_iteration(mdp, eps=ExecutorConfig().eps).values[-1]
+    accuracy, mse = independent_scores(Fixed([3.0, 4.0]), [mdp])
+    assert accuracy[0] == 100.0 and mse[0] == pytest.approx(np.mean((np.array([3.0, 4.0]) - v_t) ** 2))
+    # V(1) = -10 makes staying at 0 look better: state 0 goes wrong, state 1 (a tie) stays right.
+    assert independent_scores(Fixed([0.0, -10.0]), [mdp])[0][0] == 50.0
+
+
 @pytest.mark.parametrize("name", list(PRETRAINED))
 def test_pretrained_weights_load_and_reach_their_recorded_accuracy(name):
+    """The shipped weights reproduce the accuracy and MSE their JSON records, recomputed here
+    against an independent ground truth on the same 40 validation graphs (remade from their seed)."""
     info = pretrained_info(name)
     assert info["command"] == f"python -m cnaplib train-executor {name}"
     executor = load_pretrained(name)
-    measured = validate(executor, PRETRAINED[name])
+    spec = PRETRAINED[name]
+    assert set(info["validation"]) == set(spec.validate_on)
     for family, rec in info["validation"].items():
-        assert measured[family]["accuracy_mean"] == pytest.approx(rec["accuracy_mean"], abs=1e-6)
-        assert measured[family]["mse_mean"] == pytest.approx(rec["mse_mean"], rel=1e-4)
+        mdps = spec.validation_mdps(family)
+        assert rec["n_graphs"] == len(mdps)
+        accuracy, mse = independent_scores(executor, mdps)
+        assert accuracy.mean() == pytest.approx(rec["accuracy_mean"], abs=1e-6)
+        assert mse.mean() == pytest.approx(rec["mse_mean"], rel=1e-4)
 
 
 def test_shipped_erdos_renyi_executor_is_accurate():
-    # Must-show 3 of the foundation issue: at least 95% on fresh 20x5 graphs.
-    info = pretrained_info("erdos-renyi-20x5")["validation"]
-    assert info["erdos-renyi"]["accuracy_mean"] >= 95
-    assert info["barabasi-albert"]["accuracy_mean"] >= 95
+    # Must-show 3 of the foundation issue: at least 95% on fresh 20x5 graphs, measured here on
+    # graphs neither trained nor validated on (training seed 0, validation seed [0, 1]).
+    executor = load_pretrained("erdos-renyi-20x5")
+    for family in ("erdos-renyi", "barabasi-albert"):
+        accuracy, _ = independent_scores(executor, random_mdps(family, 40, 20, 5, seed=[2024, 3]))
+        assert accuracy.mean() >= 95, family
 
 
 def test_bad_executor_arguments():

@@ -309,19 +309,48 @@ def hashed_policy(obs):
     return (flat @ weights).astype(np.int64) % 8
 
 
+def hashed_road_policy(obs):
+    """hashed_policy, but in three cells out of four a move onto a road cell, picked by the hash.
+
+    The observation shows walls but not the path walked, so this policy seldom bumps and often
+    steps back onto a visited cell: the revisits that hashed_policy, which nearly always bumps,
+    never makes on these mazes.
+    """
+    h, w = obs.shape[-2:]
+    actions = []
+    for o, k in zip(obs, hashed_policy(obs)):
+        target = np.argwhere(o[2])[0] + MOVES  # (8, 2)
+        road = [a for a, (r, c) in enumerate(target) if 0 <= r < h and 0 <= c < w and not o[0, r, c]]
+        actions.append(k if k % 4 == 0 or not road else road[k % len(road)])
+    return np.array(actions)
+
+
 def test_play_mazes_equals_maze_env_episode_by_episode(mazes):
-    success, steps = play_mazes(hashed_policy, mazes)
-    env = MazeEnv(mazes)
-    outcomes = set()
-    for i, m in enumerate(mazes):
-        obs, _ = env.reset(options={"maze": i})
-        n, terminated = 0, False
-        while not terminated and n < 64:
-            obs, reward, terminated, _, info = env.step(int(hashed_policy(obs[None])[0]))
-            n += 1
-        assert (success[i], steps[i]) == (info["success"], n)
-        outcomes.add((bool(success[i]), reward))
-    assert len(outcomes) >= 2  # bumps, revisits and goals all occur among 60 mazes
+    endings = {"goal": 0, "bump": 0, "revisit": 0}
+    for policy in (hashed_policy, hashed_road_policy):
+        success, steps = play_mazes(policy, mazes)
+        env = MazeEnv(mazes)
+        for i, m in enumerate(mazes):
+            obs, _ = env.reset(options={"maze": i})
+            n, terminated = 0, False
+            while not terminated and n < 64:
+                before = env.position
+                obs, reward, terminated, _, info = env.step(int(policy(obs[None])[0]))
+                n += 1
+            assert terminated and (success[i], steps[i]) == (info["success"], n)
+            # How the episode ended, from what the env did: a bump (-1) leaves the agent where it
+            # was, a revisit (also -1) moves it onto a cell it had visited.
+            if info["success"]:
+                ending = "goal"
+                assert reward == GOAL_REWARD and env.position == m.goal
+            elif env.position == before:
+                ending = "bump"
+                assert reward == BUMP_REWARD
+            else:
+                ending = "revisit"
+                assert reward == REVISIT_REWARD and env.position != m.goal
+            endings[ending] += 1
+    assert min(endings.values()) >= 5, endings  # play_mazes was checked on every way an episode ends
     # The V* policy solves every maze, in exactly its level's number of moves.
     policies = [(maze_mdp(m), value_iteration(maze_mdp(m).mdp, eps=1e-8, max_iters=100_000).policy) for m in mazes]
 
