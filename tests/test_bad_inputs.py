@@ -9,11 +9,9 @@ import hashlib
 import os
 import shutil
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from gymnasium import spaces
 from gymnasium.envs.classic_control.continuous_mountain_car import Continuous_MountainCarEnv
 
 from cnaplib.agents import PPOBaseline, make_agent
@@ -30,6 +28,7 @@ from cnaplib.mdp import (
     value_iteration_batch,
 )
 from cnaplib.weights import WEIGHTS_DIR, load_or_train, load_pretrained
+from envs_helpers import BoxEcho
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -100,21 +99,6 @@ def test_batched_env_takes_any_integer_type_alike(make, n_actions):
 
 # ------------------------------------------------------------------ 3: DiscretiseActions
 # Before: step(2.7) was bin 2, step(True) bin 1, step("3") bin 3 (NaN: "cannot convert float NaN").
-
-
-class BoxEcho(gym.Env):
-    """An environment whose observation is the continuous action it last received."""
-
-    def __init__(self, low, high):
-        self.action_space = spaces.Box(np.asarray(low, np.float32), np.asarray(high, np.float32))
-        self.observation_space = spaces.Box(-np.inf, np.inf, self.action_space.shape, np.float32)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(self.observation_space.shape, np.float32), {}
-
-    def step(self, action):
-        return np.asarray(action, np.float32), 0.0, False, False, {}
 
 
 @pytest.mark.parametrize("bad", [2.7, np.float64(2.5), np.float32(0.5), float("nan"), float("inf"), True, np.True_, "3", None, 10, -1, [3.5], np.array([1, 2])])

@@ -13,6 +13,7 @@ from gymnasium.utils.env_checker import check_env
 
 from cnaplib.distributions import factorised_categorical
 from cnaplib.envs import DiscretiseActions, bin_centres, quiet_mujoco
+from envs_helpers import BoxEcho
 
 quiet_mujoco()  # HalfCheetah-v5 below: no MUJOCO_LOG.TXT where pytest runs, no settotalmass notice
 
@@ -30,21 +31,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering, should anythin
 )
 def test_bin_centres(low, high, n, expected):
     np.testing.assert_allclose(bin_centres(low, high, n)[0], expected)
-
-
-class BoxEcho(gym.Env):
-    """An environment whose observation is the last continuous action it received."""
-
-    def __init__(self, low, high):
-        self.action_space = spaces.Box(np.asarray(low, np.float32), np.asarray(high, np.float32))
-        self.observation_space = spaces.Box(-np.inf, np.inf, self.action_space.shape, np.float32)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(self.observation_space.shape, np.float32), {}
-
-    def step(self, action):
-        return np.asarray(action, np.float32), 0.0, False, False, {}
 
 
 def test_every_bin_round_trips_to_its_centre():
