@@ -129,7 +129,15 @@ def _verify(args) -> int:
     except ValueError as e:
         args.parser.error(str(e))
     for o in outcomes:
-        verdict = "identical" if o.identical else f"DIFFERENT at {o.first_difference}: stored {o.stored_value!r}, rerun {o.fresh_value!r}"
+        if o.identical:
+            verdict = "identical"
+        elif o.first_difference is not None:
+            verdict = f"DIFFERENT at {o.first_difference}: stored {o.stored_value!r}, rerun {o.fresh_value!r}"
+        else:
+            verdict = "DIFFERENT keys, every value both hold identical"
+        if o.key_changes:
+            verdict += f" (keys only in the rerun: {', '.join(k[1:] for k in o.key_changes if k[0] == '+') or '-'}; " \
+                       f"only stored: {', '.join(k[1:] for k in o.key_changes if k[0] == '-') or '-'})"
         print(f"{o.run_id}: {verdict} ({o.seconds:.1f}s); {_describe_code(o.stored_code)}")
     different = sum(not o.identical for o in outcomes)
     print(f"{args.name} ({budget}): {len(outcomes) - different} of {len(outcomes)} sampled runs reproduce bit for bit at the current code")

@@ -11,7 +11,7 @@ from cnaplib.__main__ import main
 from cnaplib.code_report import code_summary, describe
 from cnaplib.experiments import reproduce, verify
 from cnaplib.experiments.provenance import PRESENTATION, code_identity, source_fingerprint
-from cnaplib.experiments.verify import first_difference, verification_log
+from cnaplib.experiments.verify import first_difference, key_changes, verification_log
 from cnaplib.io import read_json
 from fixtures_table_4_1 import small_table_4_1, tiny_executor  # noqa: F401 (pytest fixtures)
 from toy_experiment import toy  # noqa: F401 (pytest fixture)
@@ -26,7 +26,8 @@ def test_first_difference_names_the_key_and_ignores_only_times_and_provenance():
     assert first_difference({"a": [1, 2]}, {"a": [1]}) == "a (length 2 vs 1)"
     assert first_difference({"a": float("nan")}, {"a": float("nan")}) is None
     assert first_difference({"a": 1}, {"a": 1.0}) == "a"  # an int became a float
-    assert first_difference({"a": 1}, {"b": 1}) == "a"
+    assert first_difference({"a": 1}, {"a": 1, "b": 1}) is None  # a new key is no value that differs
+    assert key_changes({"a": 1, "t": {"x": 1}}, {"b": 1, "t": {"x": 1, "y": 2}}) == ["-a", "+b", "+t.y"]
 
 
 def test_verify_finds_identical_reruns_and_logs_them(tmp_path, toy):
@@ -63,6 +64,20 @@ def test_verify_cli_prints_per_run_and_exits_1_on_a_difference(tmp_path, toy, ca
     path.write_text(json.dumps(result))
     assert main(["verify", "toy", "--runs", "x0", "--budget", "quick", "--results-dir", str(tmp_path), "--quiet"]) == 1
     assert "x0: DIFFERENT at per_item[0]: stored 1, rerun 0" in capsys.readouterr().out
+
+
+def test_verify_tells_new_keys_from_changed_values(tmp_path, toy, capsys):
+    toy()
+    reproduce("toy", "quick", tmp_path, progress=False)
+    path = tmp_path / "quick" / "toy" / "x1.json"
+    result = read_json(path)
+    result["per_item"] = [1]
+    result["old_key"] = 0  # written by code that recorded something else too
+    path.write_text(json.dumps(result))
+    (outcome,) = verify("toy", 1, "quick", tmp_path, runs="x1", progress=False)
+    assert not outcome.identical and outcome.first_difference is None and outcome.key_changes == ["-old_key"]
+    assert main(["verify", "toy", "--runs", "x1", "--budget", "quick", "--results-dir", str(tmp_path), "--quiet"]) == 1
+    assert "x1: DIFFERENT keys, every value both hold identical (keys only in the rerun: -; only stored: old_key)" in capsys.readouterr().out
 
 
 def test_verify_with_nothing_to_verify_is_a_usage_error(tmp_path, toy, capsys):

@@ -35,19 +35,36 @@ def is_timing(key: str) -> bool:
     return "seconds" in key or key.endswith("_time_s")
 
 
-def first_difference(stored, fresh, path: str = "") -> str | None:
-    """The first key path where ``stored`` and ``fresh`` differ, or None if they are identical.
+def key_changes(stored, fresh, path: str = "") -> list[str]:
+    """Key paths present on one side only, e.g. ``'+compiled_planning'`` (only in the rerun) or
+    ``'-train.losses'`` (only stored): a result written by code that recorded other things."""
+    if not (isinstance(stored, dict) and isinstance(fresh, dict)):
+        return []
+    out = []
+    for key in sorted(set(stored) | set(fresh)):
+        if (not path and key in IGNORED) or is_timing(key):
+            continue
+        where = f"{path}.{key}" if path else key
+        if key not in stored:
+            out.append(f"+{where}")
+        elif key not in fresh:
+            out.append(f"-{where}")
+        else:
+            out += key_changes(stored[key], fresh[key], where)
+    return out
 
-    Floats compare bit for bit (NaN equals NaN: the same computation gives the same NaN).
+
+def first_difference(stored, fresh, path: str = "") -> str | None:
+    """The first key path whose values differ in ``stored`` and ``fresh`` (keys both hold), or None.
+
+    Floats compare bit for bit (NaN equals NaN: the same computation gives the same NaN). Keys
+    that only one side holds are :func:`key_changes`, not values that differ.
     """
     if isinstance(stored, dict) and isinstance(fresh, dict):
-        for key in sorted(set(stored) | set(fresh)):
+        for key in sorted(set(stored) & set(fresh)):
             if (not path and key in IGNORED) or is_timing(key):
                 continue
-            where = f"{path}.{key}" if path else key
-            if key not in stored or key not in fresh:
-                return where
-            found = first_difference(stored[key], fresh[key], where)
+            found = first_difference(stored[key], fresh[key], f"{path}.{key}" if path else key)
             if found:
                 return found
         return None
@@ -72,13 +89,16 @@ class VerifyOutcome:
 
     run_id: str
     identical: bool
+    """every value bit for bit the same, and the same keys"""
     first_difference: str | None
-    """key path of the first difference, e.g. 'train.eval_means[3]'"""
+    """key path of the first value that differs, e.g. 'train.eval_means[3]' (None: none does)"""
     stored_value: object
     fresh_value: object
     stored_code: dict | None
     """the stored result's ``code`` block (None: written before results recorded their code)"""
     seconds: float
+    key_changes: list[str]
+    """keys only the rerun holds ('+key') or only the stored result holds ('-key')"""
 
 
 def _value_at(result, where: str | None):
@@ -130,9 +150,10 @@ def verify(
             summary = reproduce(name, budget, tmp, progress=progress, run_ids=[run_id])
             fresh = read_json(result_path(name, budget, run_id, tmp))
         where = first_difference(stored[run_id], fresh)
+        changes = key_changes(stored[run_id], fresh)
         outcomes.append(VerifyOutcome(
-            run_id, where is None, where, _value_at(stored[run_id], where), _value_at(fresh, where),
-            stored[run_id].get("code"), round(summary.seconds, 3),
+            run_id, where is None and not changes, where, _value_at(stored[run_id], where), _value_at(fresh, where),
+            stored[run_id].get("code"), round(summary.seconds, 3), changes,
         ))
     if log:
         _append_log(Path(results_dir) / budget / name, outcomes)
