@@ -44,10 +44,14 @@ def code_summary(results: dict[str, dict], folder: Path) -> dict:
 
 
 def latest_verification(name: str, budget: str, results_dir: Path) -> dict | None:
-    """The latest verification log entry made at the current code, if any."""
+    """What every verification at the current code found: the latest outcome per run, and the
+    date of the latest; None where there was none."""
     current = code_identity()["fingerprint"]
     entries = [e for e in verification_log(name, budget, results_dir) if e.get("code", {}).get("fingerprint") == current]
-    return entries[-1] if entries else None
+    if not entries:
+        return None
+    latest = {o.get("run_id"): o for e in entries for o in e.get("outcomes", [])}
+    return {"at": entries[-1].get("at", "?"), "outcomes": list(latest.values())}
 
 
 def describe(summary: dict, verification: dict | None = None, experiment: str = "") -> str:
@@ -71,7 +75,10 @@ def describe(summary: dict, verification: dict | None = None, experiment: str = 
     if verification is not None:
         outcomes = verification.get("outcomes", [])
         same = sum(bool(o.get("identical")) for o in outcomes)
+        keys_only = sum(not o.get("identical") and o.get("first_difference") is None for o in outcomes)
         text += f"; verify at the current code ({verification.get('at', '?')[:10]}): {same} of {len(outcomes)} sampled runs identical"
+        if keys_only:
+            text += f" (of the {len(outcomes) - same} that differ, {keys_only} only in keys the earlier code did not record)"
     elif summary["current"] < n and experiment:
         text += f"; `python -m cnaplib verify {experiment}` reruns a sample at the current code"
     return text

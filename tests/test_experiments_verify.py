@@ -121,8 +121,10 @@ def test_report_marks_results_made_by_other_code(tmp_path, small_table_4_1):
 
 def test_describe_reports_the_latest_verification():
     summary = {"n": 5, "current": 0, "other": {"abc1234": 5}, "unrecorded": {}}
-    entry = {"at": "2026-12-15T01:00:00+00:00", "outcomes": [{"identical": True}, {"identical": False}]}
+    entry = {"at": "2026-12-15T01:00:00+00:00", "outcomes": [{"identical": True}, {"identical": False, "first_difference": "final"}]}
     assert describe(summary, entry) == (
         "code: of 5 results, 5 by earlier code (commit abc1234); verify at the current code (2026-12-15): 1 of 2 sampled runs identical"
     )
+    entry["outcomes"].append({"identical": False, "first_difference": None, "key_changes": ["+compiled_planning"]})
+    assert describe(summary, entry).endswith("1 of 3 sampled runs identical (of the 2 that differ, 1 only in keys the earlier code did not record)")
     assert describe(code_summary({}, None)) == "code: no results"
