@@ -5,6 +5,8 @@ One run per experiment (and, for the planners, one planner run) is rerun with
 minutes to a quarter of an hour, so they stay out of ``make test``; run them with
 ``.venv/bin/pytest -m slow tests``.
 
+Every value both results hold must be identical. A result written before results recorded their
+code may lack a key added since (e.g. ``compiled_planning``); one that records its code may not.
 Runs marked xfail were made by earlier code (the report says which) and are due to be rerun:
 their failure is the known, reported state of the store, and an unexpected pass is reported too.
 """
@@ -38,4 +40,8 @@ def test_a_stored_full_budget_run_reproduces_bit_for_bit(experiment, run_id):
     if run_id not in load_results(experiment, "full", RESULTS_DIR):
         pytest.skip(f"{experiment}/{run_id} has no full-budget result in {RESULTS_DIR}")
     (outcome,) = verify(experiment, 1, "full", RESULTS_DIR, runs=run_id, progress=False, log=False)
-    assert outcome.identical, f"{run_id} differs at {outcome.first_difference}: stored {outcome.stored_value!r}, rerun {outcome.fresh_value!r}"
+    assert outcome.first_difference is None, (
+        f"{run_id} differs at {outcome.first_difference}: stored {outcome.stored_value!r}, rerun {outcome.fresh_value!r}"
+    )
+    if outcome.stored_code is not None:  # results that record their code record every key too
+        assert outcome.key_changes == [], f"{run_id}: keys {outcome.key_changes}"
