@@ -16,6 +16,10 @@ from .experiments.provenance import code_identity, first_commits
 from .experiments.verify import verification_log
 
 
+UNCOMMITTED = "not in git"
+"""what names the commit of an unrecorded result that git has never seen"""
+
+
 def _commit(code: dict) -> str:
     sha = (code.get("commit") or "no git commit")[:7]
     return sha + (" with uncommitted changes" if code.get("dirty") else "")
@@ -35,7 +39,7 @@ def code_summary(results: dict[str, dict], folder: Path) -> dict:
         code = result.get("code")
         if code is None:
             added = first_commits(folder) if added is None else added
-            legacy[added.get(f"{run_id}.json", "an uncommitted file")] += 1
+            legacy[added.get(f"{run_id}.json", UNCOMMITTED)] += 1
         elif code.get("fingerprint") == current:
             n_current += 1
         else:
@@ -70,7 +74,8 @@ def describe(summary: dict, verification: dict | None = None, experiment: str = 
         unrecorded = summary["unrecorded"]
         if unrecorded:
             commits = ", ".join(c if len(unrecorded) == 1 else f"{c} ({k})" for c, k in sorted(unrecorded.items()))
-            parts.append(f"{sum(unrecorded.values())} by earlier code that was not recorded (files first committed in {commits})")
+            where = f"files first committed in {commits}" if set(unrecorded) != {UNCOMMITTED} else "files not in git"
+            parts.append(f"{sum(unrecorded.values())} by earlier code that was not recorded ({where})")
         text = f"code: of {n} results, " + "; ".join(parts)
     if verification is not None:
         outcomes = verification.get("outcomes", [])
