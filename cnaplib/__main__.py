@@ -18,9 +18,10 @@ from pathlib import Path
 
 from .experiments.budgets import BUDGET_ENV, BUDGETS, current_budget
 from .experiments.registry import EXPERIMENTS, OUTPUTS
+from .experiments.store import RESULTS_DIR
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-RESULTS_DIR = Path(__file__).resolve().parent.parent / "results"
+"""cnaplib.weights.WEIGHTS_DIR, without importing torch for the help"""
 REPORTS = [name for outputs in OUTPUTS.values() for name in outputs]
 """every table and figure, in the experiments' order"""
 

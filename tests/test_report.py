@@ -167,7 +167,6 @@ def _toy_table(tmp_path, values):
         result = {"spec": run.to_dict(), "best-during-training": value, "final": value,
                   "train": {"eval_means": [value], "episode_returns": [], "total_steps": 1}}
         atomic_write_json(result_path("table-4.2.1", "quick", run.run_id, tmp_path), result)
-    return runs
 
 
 def test_one_seed_says_n_1_and_a_nan_shows_as_a_value(tmp_path, monkeypatch):
