@@ -11,6 +11,7 @@ from cnaplib.agents import (
     PPOBaseline,
     make_agent,
 )
+from cnaplib.distributions import FactorisedCategorical
 
 
 @pytest.mark.parametrize("name", list(AGENTS))
@@ -18,7 +19,7 @@ from cnaplib.agents import (
 def test_make_agent_gives_the_interface(name, n_actions):
     agent = make_agent(name, 4, n_actions, depth=2, seed=0)
     dist, value = agent.policy_and_value(np.random.default_rng(0).normal(size=(7, 4)))
-    assert isinstance(dist, torch.distributions.Categorical)
+    assert isinstance(dist, FactorisedCategorical) and not dist.factorised  # one categorical over the actions
     assert dist.logits.shape == (7, n_actions) and value.shape == (7,)
     obs, actions = torch.randn(7, 4), torch.randint(n_actions, (7,))
     next_obs = obs + 1.0 + torch.rand(7, 4)  # unlike any observation
@@ -73,3 +74,17 @@ def test_make_agent_is_deterministic_with_a_seed(name):
     torch.testing.assert_close(a.policy_and_value(obs)[0].logits, b.policy_and_value(obs)[0].logits)
     if name != "ppo":  # the same negatives
         torch.testing.assert_close(a.auxiliary_loss(obs, actions, obs), b.auxiliary_loss(obs, actions, obs))
+
+
+def test_make_agent_places_the_agent_on_the_device_asked_for(monkeypatch):
+    from cnaplib.devices import DEVICE_ENV
+
+    assert next(make_agent("xlvin-r", 4, 2, device="cpu").parameters()).device.type == "cpu"
+    assert next(make_agent("ppo", 4, 2, device="auto").parameters()).device.type == ("cuda" if torch.cuda.is_available() else "cpu")
+    monkeypatch.setenv(DEVICE_ENV, "cpu")  # the command line's --device reaches agents through it
+    assert next(make_agent("ppo", 4, 2).parameters()).device.type == "cpu"
+    with pytest.raises(ValueError, match="device must be one of \\['cpu', 'cuda', 'auto'\\], got 'tpu'"):
+        make_agent("ppo", 4, 2, device="tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="'cuda' needs a CUDA GPU"):
+            make_agent("ppo", 4, 2, device="cuda")

@@ -1,6 +1,7 @@
 """Action discretisation (section 3.4.1.1) and the factorised joint policy (section 3.4.2.1)."""
 
 import itertools
+import math
 import os
 import warnings
 
@@ -113,3 +114,35 @@ def test_factorised_policy_refuses_bad_shapes():
         factorised_categorical(torch.zeros(2, 5), [3, 3])
     with pytest.raises(ValueError, match="nvec must be"):
         factorised_categorical(torch.zeros(2, 5), [0, 5])
+
+
+@pytest.mark.parametrize("nvec", [[4], [3, 3], [2, 4, 3]])
+def test_factorised_policy_equals_torch_distributions_bit_for_bit(nvec):
+    """The light FactorisedCategorical does torch.distributions' arithmetic op for op: the same
+    values and samples, bit for bit, and the same gradients to float rounding (the backward pass
+    may sum the same terms in another order)."""
+    from torch.distributions import Categorical, Independent
+
+    torch.manual_seed(1)
+    logits = torch.randn(6, sum(nvec), requires_grad=True)
+    ours = factorised_categorical(logits, nvec)
+    if len(nvec) == 1:
+        ref = Categorical(logits=logits)
+    else:
+        pad = torch.full((6, len(nvec), max(nvec)), -math.inf)
+        parts = [torch.nn.functional.pad(p, (0, max(nvec) - n), value=-math.inf)
+                 for p, n in zip(logits.split(nvec, dim=-1), nvec)]
+        pad = torch.stack(parts, dim=1)
+        ref = Independent(Categorical(logits=pad), 1)
+    assert torch.equal(ours.logits, (ref.base_dist if len(nvec) > 1 else ref).logits)
+    assert torch.equal(ours.mode, ref.mode)
+    with torch.random.fork_rng():
+        a = ours.sample((3,))
+    b = ref.sample((3,))
+    assert torch.equal(a, b) and a.shape == b.shape
+    action = b[0]
+    assert torch.equal(ours.log_prob(action), ref.log_prob(action))
+    assert torch.equal(ours.entropy(), ref.entropy())
+    g_ours = torch.autograd.grad((ours.log_prob(action) + ours.entropy()).sum(), logits)[0]
+    g_ref = torch.autograd.grad((ref.log_prob(action) + ref.entropy()).sum(), logits)[0]
+    torch.testing.assert_close(g_ours, g_ref, rtol=1e-6, atol=1e-7)

@@ -3,6 +3,7 @@
 import math
 
 import gymnasium as gym
+from gymnasium.vector import AutoresetMode
 import numpy as np
 import pytest
 import torch
@@ -10,7 +11,7 @@ from torch import nn
 from torch.distributions import Categorical, Independent
 
 from batched_check import assert_batched_matches_gymnasium
-from cnaplib.envs import DISSERTATION_ENV_KWARGS, make_env, make_vector_env, max_episode_steps
+from cnaplib.envs import DISCRETISED_MCC_ID, DISSERTATION_ENV_KWARGS, make_env, make_vector_env, max_episode_steps
 from cnaplib.ppo import (
     EpisodeLog,
     PPOConfig,
@@ -335,26 +336,56 @@ def test_environment_construction():
             make_vector_env("CartPole-v1", bad)
     with pytest.raises(ValueError, match="vector_entry_point"):
         make_vector_env("Pendulum-v1", 2, vectorization_mode="vector_entry_point")
-    with pytest.raises(ValueError, match="autoreset_mode"):  # the batched ones are NEXT_STEP only
-        make_vector_env("Acrobot-v1", 2, vectorization_mode="vector_entry_point")
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        make_vector_env("Acrobot-v1", 2, vectorization_mode="vector_entry_point", autoreset_mode="sometimes")
     assert math.isfinite(evaluate(MLPAgent(), "CartPole-v1", 3, seed=0))
 
 
 HEURISTICS = {  # simple policies that finish episodes early, so that autoresets get tested
+    "CartPole-v1": lambda obs: (obs[:, 2] > 0).astype(np.int64),  # push towards the lean: balances a while
     "Acrobot-v1": lambda obs: np.where(obs[:, 5] > 0, 2, 0),  # push with the lower joint's spin
     "MountainCar-v0": lambda obs: np.where(obs[:, 1] >= 0, 2, 0),  # push along the velocity
 }
 
 
-@pytest.mark.parametrize("env_id", ["Acrobot-v1", "MountainCar-v0"])
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1", "MountainCar-v0"])
 def test_batched_env_equals_gymnasium_step_by_step(env_id):
     n, rng = 8, np.random.default_rng(0)
     batched = make_vector_env(env_id, n, vectorization_mode="vector_entry_point",
                               autoreset_mode=None)
     envs = [make_env(env_id) for _ in range(n)]
     episodes, _ = assert_batched_matches_gymnasium(batched, envs, HEURISTICS[env_id], seed=11, steps=300,
-                                                   rng=rng, n_actions=3, explore=0.2)
+                                                   rng=rng, n_actions=envs[0].action_space.n, explore=0.2)
     assert episodes >= n  # the comparison covered goals reached and autoresets
+
+
+@pytest.mark.parametrize("env_id, kwargs", [("CartPole-v1", {"max_episode_steps": 30}), ("Acrobot-v1", {"max_episode_steps": 80}),
+                                             ("MountainCar-v0", {}), (DISCRETISED_MCC_ID, {})])
+def test_batched_same_step_autoreset_equals_sync_vector_env(env_id, kwargs):
+    """Training rollouts use the batched envs in SAME_STEP mode: every output, final_obs included,
+    must be what gymnasium's SyncVectorEnv of plain copies gives, bit for bit."""
+    n, rng = 6, np.random.default_rng(1)
+    batched = make_vector_env(env_id, n, vectorization_mode="vector_entry_point", **kwargs)
+    sync = make_vector_env(env_id, n, **kwargs)
+    assert batched.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    obs, _ = batched.reset(seed=5)
+    assert np.array_equal(obs, sync.reset(seed=5)[0])
+    policy = HEURISTICS.get(env_id, lambda obs: np.zeros(len(obs), dtype=np.int64))
+    ended = {"terminated": 0, "truncated": 0}
+    for _ in range(1500):
+        explore = rng.random(n) < 0.3
+        actions = np.where(explore, rng.integers(0, batched.single_action_space.n, n), policy(obs))
+        out, expected = batched.step(actions), sync.step(actions)
+        for got, want in zip(out[:4], expected[:4]):
+            assert np.array_equal(got, want)
+        obs = out[0]
+        done = out[2] | out[3]
+        if done.any():
+            assert np.array_equal(np.stack(out[4]["final_obs"][done]), np.stack(expected[4]["final_obs"][done]))
+            assert np.array_equal(out[4]["_final_obs"], done)
+        ended["terminated"] += int(out[2].sum())
+        ended["truncated"] += int(out[3].sum())
+    assert ended["truncated"] > 0 and (env_id == DISCRETISED_MCC_ID or ended["terminated"] > 0)
 
 
 class HeuristicAgent(MLPAgent):

@@ -41,16 +41,25 @@ AGENTS = {"ppo": None, "xlvin-r": "erdos-renyi-20x8", "xlvin-b": "binary-tree"}
 """agent name -> the pretrained executor it plans with (section 4.2)"""
 
 
-def make_agent(name: str, obs_dim: int, n_actions: int | Sequence[int], *, depth: int = 1, seed: int = 0, **kwargs) -> PPOBaseline:
+def make_agent(name: str, obs_dim: int, n_actions: int | Sequence[int], *, depth: int = 1, seed: int = 0,
+               device: str | None = None, **kwargs) -> PPOBaseline:
     """Build an agent by name: "ppo" (baseline), "xlvin-r" or "xlvin-b" (section 4.2).
 
     ``n_actions``: an int (Discrete), or the nvec of a MultiDiscrete space (CNAP, section 3.4).
+    ``device``: where it lives, "cpu" or "cuda" (default :func:`cnaplib.devices.current_device`,
+    the command line's ``--device``). Its weights are drawn on the CPU first, so one seed gives the
+    same initial weights on either.
 
-    Keyword arguments beyond ``depth`` and ``seed`` go to :class:`XLVIN` (and the shared sizes to
-    both). One seed gives the same initial weights and the same negative samples.
+    Keyword arguments beyond ``depth``, ``seed`` and ``device`` go to :class:`XLVIN` (and the
+    shared sizes to both). One seed gives the same initial weights and the same negative samples.
     """
+    from ..devices import current_device, resolve_device
+
     if name not in AGENTS:
         raise ValueError(f"name must be one of {list(AGENTS)}, got {name!r}")
+    device = current_device() if device is None else resolve_device(device, "device")
     if name == "ppo":
-        return PPOBaseline(obs_dim, n_actions, seed=seed, **kwargs)
-    return XLVIN(obs_dim, n_actions, AGENTS[name], depth, seed=seed, **kwargs)
+        agent = PPOBaseline(obs_dim, n_actions, seed=seed, **kwargs)
+    else:
+        agent = XLVIN(obs_dim, n_actions, AGENTS[name], depth, seed=seed, **kwargs)
+    return agent.to(device)

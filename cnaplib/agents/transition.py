@@ -41,7 +41,8 @@ class Transition(nn.Module):
 
     def hidden(self, z: torch.Tensor, action_features: torch.Tensor) -> torch.Tensor:
         """Everything before the output layer: ``T(z, a) = out(hidden(z, a))``, (..., hidden_dim)."""
-        return self.net[:-1](self.state_in(z) + self.action_in(action_features))
+        relu, linear, norm, _, _ = self.net  # (slicing the Sequential would build a new one per call)
+        return torch.relu(norm(linear(relu(self.state_in(z) + self.action_in(action_features)))))
 
     @property
     def out(self) -> nn.Linear:

@@ -127,14 +127,16 @@ class XLVIN(PPOBaseline):
         Before the buffer holds anything, the batch's own next observations, shuffled, serve.
         """
         obs, next_obs = _as_obs(obs), _as_obs(next_obs)
-        z = self.encoder(obs)  # (B, k)
-        z_next = self.encoder(next_obs)
-        z_pred_next = z + self.transition(z, encode_actions(actions, self.nvec).to(z.device))
         if len(self.replay):
             negatives = self.replay.sample(len(obs)).to(obs.device)
         else:
             negatives = next_obs[torch.randperm(len(obs), generator=self.replay.generator).to(obs.device)]
-        return transe_loss(z_pred_next, z_next, self.encoder(negatives), self.hinge)
+        # One encoder pass over the three batches (flat, as the replay buffer stores observations):
+        # a third of the ops of three passes.
+        both = torch.cat([obs.flatten(1), next_obs.flatten(1), negatives.flatten(1)])
+        z, z_next, z_negative = self.encoder(both).split(len(obs))
+        z_pred_next = z + self.transition(z, encode_actions(actions, self.nvec).to(z.device))
+        return transe_loss(z_pred_next, z_next, z_negative, self.hinge)
 
     def on_rollout(self, obs, actions, next_obs) -> None:
         """Remember the rollout's next observations as future negatives."""

@@ -48,12 +48,24 @@ def check_env_id(env_id: str) -> None:
 
 
 class _BatchedClassicEnv(gym.vector.VectorEnv):
-    """``num_envs`` copies in arrays; NEXT_STEP autoreset, like gymnasium's CartPoleVectorEnv."""
+    """``num_envs`` copies in arrays.
+
+    NEXT_STEP autoreset (the default, like gymnasium's CartPoleVectorEnv): the step after an
+    episode's end only starts the next one. SAME_STEP, as gymnasium's SyncVectorEnv does it: the
+    step that ends an episode resets that copy, returns the next episode's first observation and
+    the last one in ``infos["final_obs"]`` (an object array, None where no episode ended, with the
+    mask ``infos["_final_obs"]``), so PPO's rollouts need no dummy reset steps.
+    """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
     default_max_episode_steps = 200
 
-    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None):
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
+                 autoreset_mode: AutoresetMode = AutoresetMode.NEXT_STEP):
+        if autoreset_mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode={autoreset_mode!r} is invalid: must be "
+                             "AutoresetMode.NEXT_STEP or AutoresetMode.SAME_STEP")
+        self.metadata = {**type(self).metadata, "autoreset_mode": autoreset_mode}
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps or self.default_max_episode_steps
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -75,12 +87,25 @@ class _BatchedClassicEnv(gym.vector.VectorEnv):
         self.state, reward, terminated = self._dynamics(self.state, actions)
         self.steps += 1
         truncated = self.steps >= self.max_episode_steps
+        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
+            return self._same_step_reset(reward, terminated, truncated)
         for i in np.flatnonzero(self.prev_done):  # copies that ended last step start again now
             self.state[i], self.steps[i] = self._initial_state(self._rngs[i]), 0
         ended = self.prev_done
         reward[ended], terminated[ended], truncated[ended] = 0.0, False, False
         self.prev_done = terminated | truncated
         return self._obs(), reward, terminated, truncated, {}
+
+    def _same_step_reset(self, reward, terminated, truncated):
+        done = terminated | truncated
+        obs, infos = self._obs(), {}
+        if done.any():
+            final = np.empty(self.num_envs, dtype=object)
+            for i in np.flatnonzero(done):  # copy i draws its next start from its own generator
+                final[i] = obs[i]
+                self.state[i], self.steps[i] = self._initial_state(self._rngs[i]), 0
+            obs, infos = self._obs(), {"final_obs": final, "_final_obs": done}
+        return obs, reward, terminated, truncated, infos
 
 
 class AcrobotVectorEnv(_BatchedClassicEnv):
@@ -164,6 +189,44 @@ class MountainCarVectorEnv(_BatchedClassicEnv):
         return self.state.astype(np.float32)
 
 
+class CartPoleVectorEnv(_BatchedClassicEnv):
+    """gymnasium's CartPole-v1, batched, each copy with its own generator.
+
+    gymnasium ships a numpy CartPole of its own, but it draws every copy's start from one shared
+    generator, so its episodes differ from those of a list of CartPoles seeded ``seed + i``; this
+    one agrees with the list bit for bit (tests check it), in both autoreset modes.
+    """
+
+    default_max_episode_steps = 500
+    single_action_space = gym.spaces.Discrete(2)
+    _high = np.array([4.8, np.inf, 24 * math.pi / 360, np.inf], dtype=np.float32)
+    single_observation_space = gym.spaces.Box(-_high, _high, dtype=np.float32)
+    gravity, masscart, masspole, length, force_mag, tau = 9.8, 1.0, 0.1, 0.5, 10.0, 0.02
+    x_threshold, theta_threshold = 2.4, 12 * 2 * math.pi / 360
+
+    def _initial_state(self, rng):
+        return rng.uniform(low=-0.05, high=0.05, size=(4,))  # float64, as gymnasium's reset
+
+    def _dynamics(self, state, actions):
+        x, x_dot, theta, theta_dot = state.T
+        total_mass = self.masspole + self.masscart
+        polemass_length = self.masspole * self.length
+        force = np.where(actions == 1, self.force_mag, -self.force_mag)
+        costheta, sintheta = np.cos(theta), np.sin(theta)
+        temp = (force + polemass_length * np.square(theta_dot) * sintheta) / total_mass
+        thetaacc = (self.gravity * sintheta - costheta * temp) / (
+            self.length * (4.0 / 3.0 - self.masspole * np.square(costheta) / total_mass))
+        xacc = temp - polemass_length * thetaacc * costheta / total_mass
+        x, x_dot = x + self.tau * x_dot, x_dot + self.tau * xacc  # Euler, gymnasium's default
+        theta, theta_dot = theta + self.tau * theta_dot, theta_dot + self.tau * thetaacc
+        terminated = (x < -self.x_threshold) | (x > self.x_threshold) | (
+            theta < -self.theta_threshold) | (theta > self.theta_threshold)
+        return np.stack([x, x_dot, theta, theta_dot], axis=1), np.ones(len(x)), terminated
+
+    def _obs(self):
+        return self.state.astype(np.float32)
+
+
 class CheckedDiscreteActions(gym.vector.VectorActionWrapper):
     """A batched environment of Discrete copies that refuses bad actions with a ValueError.
 
@@ -184,10 +247,11 @@ class CheckedDiscreteActions(gym.vector.VectorActionWrapper):
 
 
 BATCHED_ENVS: dict[str, Callable[..., gym.vector.VectorEnv]] = {
+    "CartPole-v1": CartPoleVectorEnv,
     "Acrobot-v1": AcrobotVectorEnv,
     "MountainCar-v0": MountainCarVectorEnv,
 }
-"""Our batched versions; CartPole-v1 uses gymnasium's own (its spec's vector_entry_point)."""
+"""Our batched versions of the classic-control environments (more register themselves here)."""
 
 
 def make_env(env_id: str, **kwargs) -> gym.Env:
@@ -211,9 +275,10 @@ def make_vector_env(
     autoreset_mode: SAME_STEP (default) resets a finished copy inside the step that finished it and
         hands its last observation over in ``infos["final_obs"]``, so no step of the batch is a
         dummy reset step (NEXT_STEP, gymnasium's default, inserts one). ``None`` accepts whatever
-        the vector implementation does (the numpy CartPole is NEXT_STEP only).
+        the vector implementation does (NEXT_STEP for ours, the only mode of gymnasium's own
+        numpy ones).
     vectorization_mode: "sync" (a Python loop over gymnasium envs) or "vector_entry_point" (a
-        batched numpy implementation: gymnasium's CartPole, ``BATCHED_ENVS`` for the other two).
+        batched numpy implementation: ``BATCHED_ENVS``, or a gymnasium spec's own).
     seed: if given, the copies are reset with seeds ``seed, seed + 1, ...`` (one seed for a
         vector entry point), so that every later unseeded ``reset()`` is reproducible.
     kwargs: passed to each environment, e.g. ``max_episode_steps=200``.
@@ -231,7 +296,8 @@ def make_vector_env(
                 "has no batched implementation; use vectorization_mode='sync'"
             )
         if env_id in BATCHED_ENVS and not wrappers:
-            envs = BATCHED_ENVS[env_id](n_envs, **kwargs)
+            mode = AutoresetMode.NEXT_STEP if autoreset_mode is None else autoreset_mode
+            envs = BATCHED_ENVS[env_id](n_envs, autoreset_mode=mode, **kwargs)
         else:
             envs = gym.make_vec(env_id, n_envs, "vector_entry_point", wrappers=wrappers, **kwargs)
             space = envs.single_action_space

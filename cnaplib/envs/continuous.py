@@ -21,6 +21,7 @@ from __future__ import annotations
 import sys
 
 import gymnasium as gym
+from gymnasium.vector import AutoresetMode
 import numpy as np
 
 from cnaplib.envs.classic import BATCHED_ENVS, _BatchedClassicEnv
@@ -42,14 +43,15 @@ def make_discretised_mountain_car(n_bins: int = DEFAULT_BINS, render_mode: str |
 
 
 class DiscretisedMountainCarContinuousVectorEnv(_BatchedClassicEnv):
-    """``num_envs`` copies of the discretised MountainCarContinuous-v0 in arrays (NEXT_STEP autoreset)."""
+    """``num_envs`` copies of the discretised MountainCarContinuous-v0 in arrays (either autoreset mode)."""
 
     default_max_episode_steps = 999
     single_observation_space = gym.spaces.Box(
         np.array([-1.2, -0.07], dtype=_F32), np.array([0.6, 0.07], dtype=_F32)
     )
 
-    def __init__(self, num_envs: int = 1, n_bins: int = DEFAULT_BINS, max_episode_steps: int | None = None, render_mode=None):
+    def __init__(self, num_envs: int = 1, n_bins: int = DEFAULT_BINS, max_episode_steps: int | None = None, render_mode=None,
+                 autoreset_mode: AutoresetMode = AutoresetMode.NEXT_STEP):
         if render_mode is not None:
             raise ValueError(f"render_mode={render_mode!r} is not supported by the batched version: use None")
         if isinstance(n_bins, bool) or not isinstance(n_bins, (int, np.integer)) or n_bins < 2:
@@ -57,7 +59,7 @@ class DiscretisedMountainCarContinuousVectorEnv(_BatchedClassicEnv):
         self.single_action_space = gym.spaces.Discrete(int(n_bins))
         # Bin centres as the wrapper hands them to gymnasium: float32 forces.
         self.forces = bin_centres(-1.0, 1.0, int(n_bins))[0].astype(_F32).astype(np.float64)  # (N,)
-        super().__init__(num_envs, max_episode_steps)
+        super().__init__(num_envs, max_episode_steps, autoreset_mode)
 
     def _initial_state(self, rng):
         return np.array([rng.uniform(low=-0.6, high=-0.4), 0.0])  # float64, as gymnasium's reset

@@ -168,10 +168,10 @@ class LevelRecord:
 def train_curriculum(agent, train: dict[int, list[Maze]], config: CurriculumConfig, *, seed: int,
                      progress: bool = False) -> tuple[list[LevelRecord], list[dict]]:
     """Train ``agent`` level by level; returns the records and a state-dict copy after each level."""
-    from ..ppo import EpisodeLog, collect_rollout, make_batch, ppo_update
+    from ..ppo import EpisodeLog, collect_rollout, make_batch, make_optimizer, ppo_update
 
     ppo_config = config.ppo()
-    optimizer = torch.optim.Adam(agent.parameters(), lr=ppo_config.lr)
+    optimizer = make_optimizer(agent, ppo_config.lr)
     generator = torch.Generator().manual_seed(seed)
     records, snapshots = [], []
     for level in tqdm(config.levels, desc=f"curriculum seed {seed}", disable=not progress):

@@ -81,6 +81,8 @@ def train_sb3(env_id: str, env_kwargs: dict, config, *, seed: int):
 
 
 def _sb3_ppo(PPO, envs, config, seed):
+    from ..devices import current_device
+
     return PPO(
         "MlpPolicy",
         envs,
@@ -96,7 +98,7 @@ def _sb3_ppo(PPO, envs, config, seed):
         max_grad_norm=config.max_grad_norm,
         policy_kwargs={"net_arch": [64, 64, 50], "activation_fn": nn.ReLU},  # our Encoder's widths
         seed=seed,
-        device="cpu",
+        device=current_device(),
         verbose=0,
     )
 
