@@ -122,22 +122,22 @@ class AcrobotVectorEnv(_BatchedClassicEnv):
 
     @staticmethod
     def _dsdt(y):  # y: (5, N) rows theta1, theta2, dtheta1, dtheta2, torque
-        m1 = m2 = l1 = I1 = I2 = 1.0
-        lc1 = lc2 = 0.5
-        g = 9.8
+        # gymnasium's expression with m1 = m2 = l1 = I1 = I2 = 1, lc1 = lc2 = 0.5, g = 9.8, in its
+        # order of operations. Only products with an exact 1.0 are left out, and sin/cos(theta2)
+        # are computed once, so every value is bit for bit gymnasium's (a test checks it) with a
+        # third fewer array operations.
         theta1, theta2, dtheta1, dtheta2, a = y
-        d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * np.cos(theta2)) + I1 + I2
-        d2 = m2 * (lc2**2 + l1 * lc2 * np.cos(theta2)) + I2
-        phi2 = m2 * lc2 * g * np.cos(theta1 + theta2 - math.pi / 2.0)
+        cos2, sin2 = np.cos(theta2), np.sin(theta2)
+        d1 = 0.25 + (1.25 + cos2) + 1.0 + 1.0
+        d2 = (0.25 + 0.5 * cos2) + 1.0
+        phi2 = 4.9 * np.cos(theta1 + theta2 - math.pi / 2.0)
         phi1 = (
-            -m2 * l1 * lc2 * dtheta2**2 * np.sin(theta2)
-            - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * np.sin(theta2)
-            + (m1 * lc1 + m2 * l1) * g * np.cos(theta1 - math.pi / 2)
+            -0.5 * dtheta2**2 * sin2
+            - dtheta2 * dtheta1 * sin2
+            + 14.700000000000001 * np.cos(theta1 - math.pi / 2)  # (m1 lc1 + m2 l1) g in floats
             + phi2
         )
-        ddtheta2 = (
-            a + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * np.sin(theta2) - phi2
-        ) / (m2 * lc2**2 + I2 - d2**2 / d1)
+        ddtheta2 = (a + d2 / d1 * phi1 - 0.5 * dtheta1**2 * sin2 - phi2) / (1.25 - d2**2 / d1)
         ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
         return np.stack([dtheta1, dtheta2, ddtheta1, ddtheta2, np.zeros_like(a)])
 
