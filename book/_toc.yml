@@ -18,3 +18,4 @@ parts:
       - file: book/appendix_graph_families
       - file: book/appendix_hyperparameters
       - file: book/appendix_provenance
+      - file: book/running_on_a_cluster

@@ -16,6 +16,7 @@ import os
 import sys
 from pathlib import Path
 
+from .devices import DEVICES
 from .experiments.budgets import BUDGET_ENV, BUDGETS, current_budget
 from .experiments.registry import EXPERIMENTS, OUTPUTS
 from .experiments.store import RESULTS_DIR
@@ -91,17 +92,51 @@ def _selected_runs(args, budget: str) -> list[str] | None:
     return run_ids
 
 
+def _jobs(text: str) -> int:
+    """--jobs: an integer >= 1 (argparse names the flag in front of the message)."""
+    try:
+        jobs = int(text)
+    except ValueError:
+        jobs = 0
+    if jobs < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (how many runs execute at once), got {text!r}")
+    return jobs
+
+
+def _ray_address(text: str) -> str:
+    """--ray ADDRESS: auto, local, HOST:PORT or ray://HOST:PORT."""
+    from .experiments.backends import RAY_ADDRESS
+
+    if not RAY_ADDRESS.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"must be auto, local, HOST:PORT or ray://HOST:PORT (or nothing: a local cluster), got {text!r}")
+    return text
+
+
 def _reproduce(args) -> int:
+    import importlib.util
+
+    from .devices import DeviceError, resolve_device
     from .experiments import reproduce
     from .memory import keep_freed_memory
 
     budget = _budget(args)
     run_ids = _selected_runs(args, budget)
+    if args.ray is None:
+        try:  # refused here, before any run: on Ray the cluster's GPUs decide instead
+            resolve_device(args.device)
+        except DeviceError as e:
+            args.parser.error(str(e))
+    elif importlib.util.find_spec("ray") is None:
+        args.parser.error("--ray needs Ray, which is not installed: pip install 'ray==2.60.0' (the version requirements.txt pins)")
     keep_freed_memory()  # long runs: reuse big buffers rather than page-fault them back in
-    summary = reproduce(args.name, budget, args.results_dir, progress=not args.quiet, run_ids=run_ids)
+    try:
+        summary = reproduce(args.name, budget, args.results_dir, progress=not args.quiet, run_ids=run_ids,
+                            jobs=args.jobs, ray=args.ray, device=args.device)
+    except DeviceError as e:  # --device cuda on a Ray cluster without GPUs
+        args.parser.error(str(e))
     text = (
         f"{args.name} ({budget}): executed {len(summary.executed)} runs, skipped {len(summary.skipped)} "
-        f"already done, in {summary.seconds:.1f}s; results in {summary.directory}"
+        f"already done, in {summary.seconds:.1f}s ({summary.backend}); results in {summary.directory}"
     )
     if summary.claimed_elsewhere:
         owners = sorted({str(p) for p in summary.claimed_elsewhere.values() if p is not None})
@@ -203,6 +238,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", default=None, metavar="GLOB", help="only the runs whose id matches GLOB, e.g. '*depth1*'")
     p.add_argument("--shard", default=None, metavar="K/N", help="only every N-th run from the K-th (0-based), to split a sweep by hand; "
                    "processes without --shard share one sweep anyway, each claiming runs the others are not executing")
+    p.add_argument("--jobs", type=_jobs, default=None, metavar="N",
+                   help="execute N runs at once, in N local worker processes of one torch thread each (default: 1, in this "
+                        "process); with --ray, at most N at once (default: one per CPU of the cluster)")
+    p.add_argument("--ray", nargs="?", const="local", default=None, type=_ray_address, metavar="ADDRESS",
+                   help="execute each run as a task on a Ray cluster: auto (the one 'ray start' made on this machine), "
+                        "HOST:PORT, or with no ADDRESS (put the flag last) a local cluster started for the call; the results "
+                        "come back here and are written here")
+    p.add_argument("--device", choices=DEVICES, default="cpu",
+                   help="where the runs train: cpu (the default), cuda, or auto (cuda where there is a GPU); set as "
+                        "CNAP_DEVICE for the workers and recorded in every result")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_reproduce, parser=p)
 

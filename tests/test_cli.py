@@ -33,6 +33,26 @@ def test_runs_that_match_nothing_is_a_usage_error(tmp_path, toy, capsys):
     assert "--runs 'y*' matches no run of toy" in usage_error(["reproduce", "toy", "--budget", "quick", "--runs", "y*"], capsys)
 
 
+def test_bad_jobs_device_or_ray_is_a_usage_error(tmp_path, toy, capsys, monkeypatch):
+    import importlib.util
+
+    import torch
+
+    toy()
+    base = ["reproduce", "toy", "--budget", "quick", "--results-dir", str(tmp_path)]
+    for flags, message in [
+        (["--jobs", "0"], "argument --jobs: must be an integer >= 1 (how many runs execute at once), got '0'"),
+        (["--jobs", "two"], "argument --jobs: must be an integer >= 1 (how many runs execute at once), got 'two'"),
+        (["--device", "tpu"], "argument --device: invalid choice: 'tpu'"),
+        (["--ray", "headnode"], "argument --ray: must be auto, local, HOST:PORT or ray://HOST:PORT"),
+    ] + ([] if torch.cuda.is_available() else [(["--device", "cuda"], "--device 'cuda' needs a CUDA GPU")]):
+        assert message in usage_error(base + flags, capsys), flags
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "ray" else find_spec(name, *a))
+    assert "--ray needs Ray, which is not installed" in usage_error(base + ["--ray"], capsys)
+    assert not (tmp_path / "quick").exists()  # nothing ran
+
+
 def test_report_on_a_missing_results_folder_is_a_usage_error(tmp_path, capsys):
     missing = tmp_path / "nowhere"
     err = usage_error(["report", "table-4.1.1", "--results-dir", str(missing)], capsys)

@@ -14,7 +14,8 @@ The modules, in the order data flows through them:
 * :mod:`~cnaplib.experiments.registry`: runs, experiments, and where each experiment is declared;
 * :mod:`~cnaplib.experiments.store`: result files, read with checks, and claims on runs;
 * :mod:`~cnaplib.experiments.provenance`: which code made a result;
-* :mod:`~cnaplib.experiments.runner` and :mod:`~cnaplib.experiments.verify`;
+* :mod:`~cnaplib.experiments.runner` (which executes runs through
+  :mod:`~cnaplib.experiments.backends`: serial, local workers, Ray) and :mod:`~cnaplib.experiments.verify`;
 * one module per experiment: ``table_4_1``, ``table_4_2_1``, ``ppo_reference``, ``table_4_3``,
   ``figure_4_2_2``.
 

@@ -4,27 +4,30 @@
 processes can share one sweep, see :mod:`cnaplib.experiments.store`), and writes each result
 atomically with its provenance: the spec, the budget, the command, the code that made it
 (:func:`cnaplib.experiments.provenance.code_identity`) and the software versions. An interrupted
-reproduction leaves only complete files, and a rerun resumes where it stopped.
+reproduction leaves only complete files, and a rerun resumes where it stopped. The runs execute in
+this process, in local worker processes or on a Ray cluster (:mod:`cnaplib.experiments.backends`);
+skipping, claiming and writing happen here, in this process, whichever executes them.
 """
 
 from __future__ import annotations
 
 import datetime
-import platform
-import sys
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Iterator
 
 from tqdm import tqdm  # text bars; tqdm.auto warns where ipywidgets is absent
 
 import cnaplib
 
+from ..devices import DEVICE_ENV, check_device, device_environment
+from .backends import check_jobs, check_ray_address, make_backend, run_environment
 from .budgets import resolve_budget
 from .provenance import code_identity
 from .registry import RunSpec, get_experiment, runs_of
-from .store import RESULTS_DIR, clean_folder, owner_of, read_result, result_path, try_claim, write_result
+from .store import RESULTS_DIR, Claim, clean_folder, owner_of, read_result, result_path, try_claim, write_result
 
 RESERVED_KEYS = ("spec", "budget", "wall_seconds", "library_version", "command", "environment", "finished_at", "code")
 """keys every result file carries, which an experiment's own result may not use"""
@@ -55,6 +58,10 @@ class ReproduceSummary:
     """run ids another live process was executing, with its PID: left to it"""
     seconds: float = 0.0
     """wall time of the whole call"""
+    backend: str = "serial"
+    """where the runs executed (:attr:`cnaplib.experiments.backends.Backend.description`)"""
+    startup_seconds: float = 0.0
+    """of :attr:`seconds`, the time until the backend could take runs (starting or reaching a Ray cluster)"""
 
 
 def select_runs(name: str, budget: str, run_ids: Iterable[str] | None) -> list[RunSpec]:
@@ -76,6 +83,9 @@ def reproduce(
     progress: bool = True,
     *,
     run_ids: Iterable[str] | None = None,
+    jobs: int | None = None,
+    ray: str | None = None,
+    device: str | None = None,
 ) -> ReproduceSummary:
     """Execute every run of experiment ``name`` that has no current result, writing one JSON each.
 
@@ -84,45 +94,90 @@ def reproduce(
     skipped; one whose stored spec differs, or whose file is invalid, is redone and overwritten.
     A run another live process has claimed is left to it. Each file is written atomically once
     its run has finished, so an interruption loses at most the runs in progress.
+
+    Where the runs execute (:mod:`cnaplib.experiments.backends`): in this process, one at a time
+    (the default); with ``jobs`` N > 1, in N local worker processes; with ``ray`` ('local', 'auto'
+    or a cluster's address), as Ray tasks, ``jobs`` (default: the cluster's CPUs) at a time.
+    Whatever the backend, this process claims each run just before it is submitted, writes its
+    result when it comes back and releases the claim; on an error or an interruption it cancels
+    the runs in flight, releases every claim and re-raises. ``device`` ('cpu', 'cuda' or 'auto';
+    default ``CNAP_DEVICE``, else 'cpu') is the device every run uses, set as ``CNAP_DEVICE`` for
+    the workers and recorded in each result's ``environment``.
     """
-    experiment = get_experiment(name)
+    get_experiment(name)  # an unknown name is refused first, with the valid ones
     budget = resolve_budget(budget)
+    check_jobs(jobs)
+    check_ray_address(ray)
+    device = check_device(os.environ.get(DEVICE_ENV, "cpu") if device is None else device,
+                          "device" if device is not None else f"environment variable {DEVICE_ENV}")
     results_dir = Path(results_dir)
     runs = select_runs(name, budget, run_ids)
     summary = ReproduceSummary(name, budget, results_dir / budget / name)
     clean_folder(summary.directory)
     start = time.perf_counter()
     command = _command(name, budget, results_dir)
-    with tqdm(runs, desc=f"{name} ({budget})", unit="run", disable=not progress) as bar:
-        for run in bar:
-            path = result_path(name, budget, run.run_id, results_dir)
-            if read_result(path, run) is not None:
-                summary.skipped.append(run.run_id)
-                continue
-            claim = try_claim(path)
-            if claim is None:
-                summary.claimed_elsewhere[run.run_id] = owner_of(path)
-                continue
-            try:
-                if read_result(path, run, warn=False) is not None:  # finished by another process meanwhile
+    code = code_identity()  # before any worker starts: every result must come from this code
+    claims: dict[str, Claim] = {}  # the runs this call has claimed and not yet written
+
+    with tqdm(total=len(runs), desc=f"{name} ({budget})", unit="run", disable=not progress) as bar:
+
+        def show(done: int = 1) -> None:
+            bar.set_postfix_str(", ".join(claims), refresh=False)
+            bar.update(done)
+
+        def to_execute() -> Iterator[RunSpec]:
+            """The runs to execute, each claimed as the backend takes it; the others counted."""
+            for run in runs:
+                path = result_path(name, budget, run.run_id, results_dir)
+                if read_result(path, run) is not None:
                     summary.skipped.append(run.run_id)
+                    show()
                     continue
-                bar.set_postfix_str(run.run_id)
-                t0 = time.perf_counter()
-                result = experiment.execute(run)
-                write_result(path, make_record(run, budget, result, time.perf_counter() - t0, command))
-                summary.executed.append(run.run_id)
-            finally:
+                claim = try_claim(path)
+                if claim is None:
+                    summary.claimed_elsewhere[run.run_id] = owner_of(path)
+                    show()
+                    continue
+                if read_result(path, run, warn=False) is not None:  # finished by another process meanwhile
+                    claim.release()
+                    summary.skipped.append(run.run_id)
+                    show()
+                    continue
+                claims[run.run_id] = claim
+                show(0)
+                yield run
+
+        try:
+            with make_backend(jobs, ray, device) as backend, device_environment(backend.device):
+                summary.backend, summary.startup_seconds = backend.description, time.perf_counter() - start
+                for done in backend.execute(to_execute()):
+                    run = done.run
+                    if done.fingerprint is not None and done.fingerprint != code["fingerprint"]:
+                        raise RuntimeError(
+                            f"run {run.run_id} was executed by other code than this process's: library fingerprint "
+                            f"{done.fingerprint[:12]}... there, {code['fingerprint'][:12]}... here. Its result is not "
+                            f"written; workers must run this cnaplib (changed since the call started?)")
+                    path = result_path(name, budget, run.run_id, results_dir)
+                    write_result(path, make_record(run, budget, done.result, done.seconds, command, done.environment))
+                    claims.pop(run.run_id).release()
+                    summary.executed.append(run.run_id)
+                    show()
+        finally:
+            for claim in claims.values():  # runs in flight when it stopped: free for the next process
                 claim.release()
+            claims.clear()
+    order = {run.run_id: i for i, run in enumerate(runs)}
+    summary.executed.sort(key=order.__getitem__)  # workers finish in any order; report the declared one
     summary.seconds = time.perf_counter() - start
     return summary
 
 
-def make_record(run: RunSpec, budget: str, result: dict, seconds: float, command: str) -> dict:
-    """A run's result with the provenance every result file carries."""
-    import numpy as np
-    import torch
+def make_record(run: RunSpec, budget: str, result: dict, seconds: float, command: str, environment: dict | None = None) -> dict:
+    """A run's result with the provenance every result file carries.
 
+    ``environment`` is where the run ran (:func:`~cnaplib.experiments.backends.run_environment`
+    of its worker; default: this process's).
+    """
     clash = set(RESERVED_KEYS) & set(result)
     if clash:
         raise ValueError(f"execute() of {run.experiment!r} returned reserved keys {sorted(clash)}")
@@ -134,11 +189,6 @@ def make_record(run: RunSpec, budget: str, result: dict, seconds: float, command
         "code": code_identity(),
         "wall_seconds": round(seconds, 3),
         "finished_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "environment": {
-            "python": sys.version.split()[0],
-            "torch": torch.__version__,
-            "numpy": np.__version__,
-            "platform": platform.platform(),
-        },
+        "environment": run_environment() if environment is None else environment,
         **result,
     }

@@ -35,6 +35,17 @@ def is_timing(key: str) -> bool:
     return "seconds" in key or key.endswith("_time_s")
 
 
+def comparable(result, _top: bool = True):
+    """``result`` without what verification ignores (the provenance keys at the top, measured
+    durations at every level): two results that reproduce each other give equal ``comparable``
+    (after ``json.dumps``, where NaN equals NaN)."""
+    if isinstance(result, dict):
+        return {k: comparable(v, False) for k, v in result.items() if not (_top and k in IGNORED) and not is_timing(k)}
+    if isinstance(result, list):
+        return [comparable(v, False) for v in result]
+    return result
+
+
 def key_changes(stored, fresh, path: str = "") -> list[str]:
     """Key paths present on one side only, e.g. ``'+compiled_planning'`` (only in the rerun) or
     ``'-train.losses'`` (only stored): a result written by code that recorded other things."""
