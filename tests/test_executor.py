@@ -9,10 +9,21 @@ from cnaplib.executor import (
     MDPGraphs,
     MessagePassing,
     ValueIterationExecutor,
+    _cosine_lrs,
+    _GraphConstants,
+    _StepByHand,
     evaluate_executor,
     train_executor,
 )
-from cnaplib.mdp import TabularMDP, greedy_policy, random_mdp, random_mdps, value_iteration
+from cnaplib.mdp import (
+    TabularMDP,
+    binary_tree_mdps,
+    greedy_policy,
+    random_mdp,
+    random_mdps,
+    value_iteration,
+    value_iteration_batch,
+)
 from cnaplib.threads import torch_threads
 from cnaplib.weights import PRETRAINED, load_pretrained, pretrained_info
 
@@ -238,3 +249,141 @@ def test_mixed_shapes_are_scored_in_order():
         alone = evaluate_executor(executor, [m])
         assert mixed.accuracy[i] == alone.accuracy[0]
         assert mixed.mse[i] == pytest.approx(alone.mse[0], rel=1e-5)
+
+
+# --------------------------------------------------------------------------------------------
+# The training step by hand (train_executor's default) against autograd and torch.optim
+# --------------------------------------------------------------------------------------------
+
+
+def train_reference(mdps, config, seed):
+    """The training loop as first written: the module's forward, autograd, torch.optim.Adam and
+    its scheduler, one ``loss.item()`` per update. Returns (state dict, losses)."""
+    with torch_threads(1):
+        torch.manual_seed(seed)
+        rng = np.random.default_rng(seed)
+        executor = ValueIterationExecutor(config)
+        opt = torch.optim.Adam(executor.parameters(), lr=config.lr, fused=True)
+        samples = []
+        for mdp in mdps:
+            vi = value_iteration_batch(mdp.transitions[None], mdp.rewards[None], mdp.gamma, eps=config.eps)
+            samples.append((MDPGraphs.from_mdps([mdp]), torch.as_tensor(vi.values[:, 0], dtype=torch.float32)))
+        n_updates = config.epochs * sum(-(-(len(v) - 1) // config.steps_per_batch) for _, v in samples)
+        if config.lr_schedule == "cosine":
+            sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=n_updates)
+        else:
+            sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda _: 1.0)
+        losses = []
+        for _ in range(config.epochs):
+            for i in rng.permutation(len(samples)):
+                graphs, values = samples[i]
+                inputs, targets = values[:-1], values[1:] - values[:-1]
+                for lo in range(0, len(inputs), config.steps_per_batch):
+                    x = inputs[lo : lo + config.steps_per_batch, None]
+                    y = targets[lo : lo + config.steps_per_batch, None]
+                    loss = torch.mean((executor(x, graphs) - y) ** 2)
+                    opt.zero_grad()
+                    loss.backward()
+                    opt.step()
+                    sched.step()
+                    losses.append(loss.item())
+    return executor.state_dict(), losses
+
+
+TRAINING_CASES = {
+    "default": (lambda: random_mdps("erdos-renyi", 6, 20, 5, seed=11), ExecutorConfig()),
+    # k > 1 steps per update (a short last chunk too), two epochs, a constant rate.
+    "3 steps per update": (lambda: random_mdps("barabasi-albert", 4, 12, 3, seed=12), ExecutorConfig(steps_per_batch=3, epochs=2)),
+    "constant lr": (lambda: random_mdps("grid", 4, 9, 4, seed=13), ExecutorConfig(lr_schedule="constant", hidden_dim=7)),
+    # Binary trees have actions tied at the max (absorbing leaves): the max's gradient is shared.
+    "binary trees": (lambda: binary_tree_mdps(20, seed=14), ExecutorConfig()),
+}
+
+
+@pytest.mark.parametrize("case", list(TRAINING_CASES))
+def test_training_by_hand_is_autograd_bit_for_bit(case):
+    make_mdps, config = TRAINING_CASES[case]
+    mdps = make_mdps()
+    ref_state, ref_losses = train_reference(mdps, config, seed=5)
+    for fast in (True, False):
+        executor, history = train_executor(mdps, config, seed=5, progress=False, fast=fast)
+        assert history.losses == ref_losses, fast
+        for name, value in executor.state_dict().items():
+            assert torch.equal(value, ref_state[name]), (fast, name)
+
+
+def test_gradients_by_hand_equal_autograd_with_ties():
+    """One step at a random state, where two actions are identical (every state ties between them)
+    and one state has no successors; the gradients and loss must be autograd's, bit for bit."""
+    torch.manual_seed(3)
+    mdp = random_mdp("erdos-renyi", 15, 4, seed=3)
+    p, r = mdp.transitions.copy(), mdp.rewards.copy()
+    p[2], r[:, 2] = p[0], r[:, 0]
+    p[1, 4] = 0  # state 4 hears nothing under action 1 (MDPGraphs does not ask rows to sum to 1)
+    graphs = MDPGraphs.from_arrays(p[None], r[None], mdp.gamma)
+    executor = ValueIterationExecutor(ExecutorConfig(hidden_dim=8))
+    k, a, s = 2, mdp.n_actions, mdp.n_states
+    values = torch.randn(k, 1, s)
+    target = torch.randn(k, 1, s)
+    loss = torch.mean((executor(values, graphs) - target) ** 2)
+    expected = torch.autograd.grad(loss, list(executor.parameters()))
+    x = torch.stack([values[:, :, None, :].expand(k, 1, a, s), graphs.rewards[None].expand(k, 1, a, s)], dim=-1)
+    with torch.no_grad():
+        got_loss, got = _StepByHand(executor).loss_and_grads(x.reshape(-1, 2), target.reshape(-1, 1), _GraphConstants(graphs))
+    assert torch.equal(got_loss, loss.detach())
+    for (name, _), g, e in zip(executor.named_parameters(), got, expected):
+        assert g.shape == e.shape and torch.equal(g, e), name
+
+
+@pytest.mark.parametrize("n_updates", [1, 2, 7, 1000])
+def test_cosine_lrs_are_the_schedulers(n_updates):
+    opt = torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=0.005)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=n_updates)
+    expected = []
+    for _ in range(n_updates):
+        expected.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    assert _cosine_lrs(0.005, n_updates) == expected
+
+
+def test_device_argument():
+    mdps = random_mdps("erdos-renyi", 2, 10, 3, seed=4)
+    a, hist_a = train_executor(mdps, seed=1, progress=False)
+    b, hist_b = train_executor(mdps, seed=1, progress=False, device="cpu")
+    assert hist_a.losses == hist_b.losses
+    assert all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters()))
+    test = random_mdps("erdos-renyi", 3, 10, 3, seed=5)
+    default, on_cpu = evaluate_executor(a, test), evaluate_executor(a, test, device="cpu")
+    assert np.array_equal(default.mse, on_cpu.mse) and np.array_equal(default.accuracy, on_cpu.accuracy)
+    graphs = MDPGraphs.from_mdps(test).to("cpu")
+    assert graphs.adjacency.shape == (3, 3, 10, 10)
+
+
+def test_bad_device_and_fast_arguments(monkeypatch):
+    mdps = random_mdps("erdos-renyi", 1, 5, 2, seed=0)
+    with pytest.raises(ValueError, match="device must be one of"):
+        train_executor(mdps, progress=False, device="tpu")
+    with pytest.raises(ValueError, match="device must be one of"):
+        evaluate_executor(ValueIterationExecutor(), mdps, device="gpu")
+    with pytest.raises(ValueError, match="fast must be True or False, got 1"):
+        train_executor(mdps, progress=False, fast=1)
+    monkeypatch.setenv("CNAP_DEVICE", "tpu")
+    with pytest.raises(ValueError, match="environment variable CNAP_DEVICE must be one of"):
+        train_executor(mdps, progress=False)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+def test_training_and_evaluation_on_a_gpu():
+    mdps = random_mdps("erdos-renyi", 3, 20, 5, seed=6)
+    cpu, hist_cpu = train_executor(mdps, seed=2, progress=False, device="cpu")
+    for fast in (True, False):
+        gpu, hist_gpu = train_executor(mdps, seed=2, progress=False, device="cuda", fast=fast)
+        assert all(p.device.type == "cpu" for p in gpu.parameters())  # it comes back on the CPU
+        # Other kernels, other roundings: close early on, not equal.
+        np.testing.assert_allclose(hist_gpu.losses[:20], hist_cpu.losses[:20], rtol=1e-3, atol=1e-5)
+    test = random_mdps("erdos-renyi", 4, 20, 5, seed=7)
+    on_gpu, on_cpu = evaluate_executor(cpu, test, device="cuda"), evaluate_executor(cpu, test, device="cpu")
+    assert all(p.device.type == "cpu" for p in cpu.parameters())  # evaluated on a copy
+    np.testing.assert_allclose(on_gpu.mse, on_cpu.mse, rtol=1e-3, atol=1e-6)
+    assert np.abs(on_gpu.accuracy - on_cpu.accuracy).max() <= 100 / 20  # at most a state's greedy action flips
