@@ -1,6 +1,6 @@
 """Wall time of whole reproductions under each backend: --jobs 1, --jobs 2 and a local Ray of 2 CPUs.
 
-    python benchmarks/backends.py [--experiments table-4.1 table-4.2.1] [--budget full] [--jobs 2]
+    python benchmarks/backends.py [--experiments table-4.1 table-4.2.1] [--budget full] [--jobs 2] [--keep results]
 
 Each experiment is reproduced from scratch, into a fresh temporary results folder, under each
 backend in turn, in one sitting (so the three see the same machine and the same load). The three
@@ -38,13 +38,18 @@ def contents(folder: Path) -> dict[str, str]:
     return {p.name: json.dumps(comparable(read_json(p)), sort_keys=True) for p in sorted(folder.glob("*.json"))}
 
 
-def measure(name: str, budget: str, jobs: int, progress: bool) -> dict:
-    """Reproduce ``name`` under each backend; wall times and whether the results agree."""
+def measure(name: str, budget: str, jobs: int, progress: bool, keep: Path | None = None) -> dict:
+    """Reproduce ``name`` under each backend; wall times and whether the results agree.
+
+    ``keep``: the ``--jobs N`` reproduction writes into this results folder instead of a temporary
+    one (its folder for ``name`` must hold no results yet), so the measurement is also the rerun.
+    """
     timings, folders = {}, {}
     for label, kwargs in backends(jobs).items():
         with tempfile.TemporaryDirectory(prefix="cnaplib-backends-") as tmp:
+            into = keep if keep is not None and label == f"jobs {jobs}" else tmp
             start = time.perf_counter()
-            summary = reproduce(name, budget, tmp, progress=progress, **kwargs)
+            summary = reproduce(name, budget, into, progress=progress, **kwargs)
             wall = time.perf_counter() - start
             folders[label] = contents(summary.directory)
         timings[label] = {"wall_seconds": round(wall, 1), "startup_seconds": round(summary.startup_seconds, 1),
@@ -73,10 +78,18 @@ def main() -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--out", default=str(RESULTS_DIR / "benchmarks" / "backends.json"),
                         help="where the wall times are written (default: %(default)s)")
+    parser.add_argument("--keep", metavar="RESULTS_DIR", type=Path, default=None,
+                        help="write the --jobs N reproduction into this results folder (e.g. results), "
+                             "whose folders for the experiments must hold no results yet")
     args = parser.parse_args()
     if args.jobs < 2:
         parser.error(f"--jobs must be at least 2 (it is compared with --jobs 1), got {args.jobs}")
-    measured = {name: measure(name, args.budget, args.jobs, not args.quiet) for name in args.experiments}
+    if args.keep is not None:
+        full = [name for name in args.experiments if any((args.keep / args.budget / name).glob("*.json"))]
+        if full:
+            parser.error(f"--keep {args.keep}: {', '.join(str(args.keep / args.budget / n) for n in full)} "
+                         "already hold results; move them away first")
+    measured = {name: measure(name, args.budget, args.jobs, not args.quiet, args.keep) for name in args.experiments}
     command = "python benchmarks/backends.py " + " ".join(sys.argv[1:])
     write_benchmark(args.out, command.strip(), {"budget": args.budget, "jobs": args.jobs, "cpus": os.cpu_count()},
                     experiments=measured)
