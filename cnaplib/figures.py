@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from .code_report import code_summary, describe, latest_verification
@@ -18,6 +19,30 @@ from .paper import FIGURE_READINGS
 
 FIGURES = ("figure-4.2.2",)
 """every figure ``report`` can draw"""
+
+
+def seed_values(runs: dict[str, dict], metric: str, **params) -> np.ndarray:
+    """``metric`` of every run in ``runs`` whose spec has ``params``, one value per seed, in seed order.
+
+    ``runs``: run id -> result, as :func:`cnaplib.experiments.load_results` gives them; e.g.
+    ``seed_values(runs, "final", agent="xlvin-r", column="Acrobot-v1")``.
+    """
+    chosen = [r for r in runs.values() if all(r["spec"]["params"].get(k) == v for k, v in params.items())]
+    chosen.sort(key=lambda r: r["spec"]["params"].get("seed", 0))
+    return np.array([r[metric] for r in chosen], dtype=float)
+
+
+def t_interval(values, confidence: float = 0.95) -> tuple[float, float]:
+    """(low, high): the t-interval of the mean of ``values`` (one per seed) at ``confidence``."""
+    from scipy import stats
+
+    v = np.asarray(values, dtype=float)
+    if v.ndim != 1 or len(v) < 2:
+        raise ValueError(f"values must be a flat sequence of at least 2 numbers, got shape {v.shape}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
+    half = stats.t.ppf((1 + confidence) / 2, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v))
+    return float(v.mean() - half), float(v.mean() + half)
 
 
 def check_figure(name: str) -> str:

@@ -192,3 +192,30 @@ def test_csv_rounds_to_six_significant_digits(store, capsys):
     body = capsys.readouterr().out.splitlines()[1:]
     numbers = [field for line in body for field in line.split(",")[3:8] if field and field != "nan"]
     assert numbers and all(len(x.lstrip("-").replace(".", "").lstrip("0")) <= 6 for x in numbers if "e" not in x)
+
+
+def test_t_interval_is_scipys_interval_of_the_mean():
+    from scipy import stats
+
+    from cnaplib.figures import t_interval
+
+    values = [-500.0, -137.4, -500.0, -420.0, -380.5]
+    low, high = t_interval(values)
+    expected = stats.t.interval(0.95, len(values) - 1, loc=np.mean(values), scale=stats.sem(values))
+    assert (low, high) == pytest.approx(expected, rel=1e-12)
+    assert t_interval([3.0, 3.0, 3.0]) == (3.0, 3.0)  # no spread, no width
+    with pytest.raises(ValueError, match="at least 2"):
+        t_interval([1.0])
+    with pytest.raises(ValueError, match="confidence must lie in \\(0, 1\\), got 1.5"):
+        t_interval([1.0, 2.0], 1.5)
+
+
+def test_seed_values_picks_the_runs_of_a_setting_in_seed_order():
+    from cnaplib.figures import seed_values
+
+    def run(agent, seed, final):
+        return {"spec": {"params": {"agent": agent, "column": "Acrobot-v1", "seed": seed}}, "final": final}
+
+    runs = {"a2": run("ppo", 2, -3.0), "b0": run("xlvin-r", 0, -9.0), "a0": run("ppo", 0, -1.0), "a1": run("ppo", 1, -2.0)}
+    assert seed_values(runs, "final", agent="ppo", column="Acrobot-v1").tolist() == [-1.0, -2.0, -3.0]
+    assert seed_values(runs, "final", agent="ppo", column="CartPole-v1").size == 0
