@@ -21,6 +21,28 @@ FIGURES = ("figure-4.2.2",)
 """every figure ``report`` can draw"""
 
 
+def graph_layout(graph, seed: int = 0) -> dict:
+    """Node positions for drawing ``graph`` (networkx): Kamada-Kawai per connected component, the
+    components side by side on a grid, largest first, each scaled by the square root of its share
+    of the nodes. Chapter 1 and the appendix on graph families draw with it."""
+    import networkx as nx
+
+    components = sorted(nx.connected_components(graph), key=len, reverse=True)
+    cols = int(np.ceil(np.sqrt(len(components))))
+    pos = {}
+    for i, nodes in enumerate(components):
+        sub = graph.subgraph(nodes)
+        if len(nodes) == 1:
+            local = {next(iter(nodes)): np.zeros(2)}
+        else:  # a spring layout to start from, Kamada-Kawai to tidy it
+            local = nx.kamada_kawai_layout(sub, pos=nx.spring_layout(sub, seed=seed))
+        scale = np.sqrt(len(nodes) / graph.number_of_nodes())
+        offset = 2.4 * np.array([i % cols, -(i // cols)])
+        for node, xy in local.items():
+            pos[node] = offset + scale * np.asarray(xy)
+    return pos
+
+
 def seed_values(runs: dict[str, dict], metric: str, **params) -> np.ndarray:
     """``metric`` of every run in ``runs`` whose spec has ``params``, one value per seed, in seed order.
 

@@ -219,3 +219,23 @@ def test_seed_values_picks_the_runs_of_a_setting_in_seed_order():
     runs = {"a2": run("ppo", 2, -3.0), "b0": run("xlvin-r", 0, -9.0), "a0": run("ppo", 0, -1.0), "a1": run("ppo", 1, -2.0)}
     assert seed_values(runs, "final", agent="ppo", column="Acrobot-v1").tolist() == [-1.0, -2.0, -3.0]
     assert seed_values(runs, "final", agent="ppo", column="CartPole-v1").size == 0
+
+
+def test_graph_layout_places_every_node_and_keeps_components_apart():
+    import networkx as nx
+
+    from cnaplib.figures import graph_layout
+
+    graph = nx.disjoint_union(nx.cycle_graph(6), nx.path_graph(3))
+    graph.add_node(99)  # an isolated state
+    pos = graph_layout(graph, seed=0)
+    assert set(pos) == set(graph.nodes)
+    boxes = []
+    for nodes in nx.connected_components(graph):
+        xy = np.array([pos[n] for n in nodes])
+        boxes.append((xy.min(0), xy.max(0)))
+    for i, (lo_a, hi_a) in enumerate(boxes):  # no two components' bounding boxes overlap
+        for lo_b, hi_b in boxes[i + 1:]:
+            assert (hi_a < lo_b).any() or (hi_b < lo_a).any()
+    again = graph_layout(graph, seed=0)
+    assert all(np.array_equal(pos[n], again[n]) for n in graph.nodes)  # one seed, one drawing
