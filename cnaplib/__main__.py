@@ -23,7 +23,7 @@ from .experiments.store import RESULTS_DIR
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """cnaplib.weights.WEIGHTS_DIR, without importing torch for the help"""
-REPORTS = [name for outputs in OUTPUTS.values() for name in outputs]
+REPORTS = list(dict.fromkeys(name for outputs in OUTPUTS.values() for name in outputs))
 """every table and figure, in the experiments' order"""
 
 

@@ -15,10 +15,12 @@ import pandas as pd
 
 from .code_report import code_summary, describe, latest_verification
 from .experiments import RESULTS_DIR, check_budget, load_results, runs_of
+from . import learning_curves
+from .learning_curves import CURVE_FIGURES
 from .paper import FIGURE_READINGS
 
-FIGURES = ("figure-4.2.2",)
-"""every figure ``report`` can draw"""
+FIGURES = ("figure-4.2.2", "figure-4.4.2", "figure-4.4.3", "figure-4.4.4")
+"""every figure ``report`` can draw (the MuJoCo learning curves: :mod:`cnaplib.learning_curves`)"""
 
 
 def graph_layout(graph, seed: int = 0) -> dict:
@@ -76,13 +78,18 @@ def check_figure(name: str) -> str:
 def available_budget(name: str, results_dir: str | Path = RESULTS_DIR) -> str:
     """``full`` if every full-budget run of the figure's experiment has a result, else ``quick``."""
     check_figure(name)
+    if name in CURVE_FIGURES:
+        return learning_curves.available_budget(name, results_dir)
     full = load_results(name, "full", results_dir)
     return "full" if {r.run_id for r in runs_of(name, "full")} <= set(full) else "quick"
 
 
 def figure_data(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> dict[str, pd.DataFrame]:
-    """Figure 4.2.2's numbers, one line per seed and model: ``r2`` and ``success`` DataFrames."""
+    """Figure 4.2.2's numbers, one line per seed and model: ``r2`` and ``success`` DataFrames
+    (Figures 4.4.x: :func:`cnaplib.learning_curves.curve_data`)."""
     check_figure(name)
+    if name in CURVE_FIGURES:
+        return learning_curves.curve_data(name, budget, results_dir)
     budget = available_budget(name, results_dir) if budget is None else check_budget(budget)
     results = {k: r for k, r in load_results(name, budget, results_dir).items()
                if r["spec"]["params"].get("encoder", "conv") == "conv"}  # the figure's agent
@@ -172,6 +179,8 @@ def save_figure(name: str, budget: str | None = None, results_dir: str | Path = 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    if check_figure(name) in CURVE_FIGURES:
+        return learning_curves.save(name, budget, results_dir)
     data = figure_data(name, budget, results_dir)
     if data["r2"].empty:
         budget = data["r2"].attrs["budget"]

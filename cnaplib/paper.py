@@ -38,6 +38,15 @@ DISPLAY_NAMES: dict[str, str] = {
     "cnap-b": "CNAP-B",
     "cnaplib": "PPO (cnaplib)",
     "stable-baselines3": "PPO (Stable-Baselines3)",
+    "sb3-ppo": "Gaussian PPO (Stable-Baselines3)",
+    "expand-all": "CNAP-R Expand-All",
+    "manual-gaussian": "CNAP-R Manual-Gaussian",
+    "learnt-gaussian": "CNAP-R Learnt-Gaussian",
+    "reuse-policy": "CNAP-R Reuse-Policy",
+    "learnt-sampling": "CNAP-R Learnt-Sampling",
+    "uniform": "CNAP-R Uniform",
+    "learnt-gaussian-untrained": "CNAP-R Learnt-Gaussian, untrained",
+    "learnt-sampling-untrained": "CNAP-R Learnt-Sampling, untrained",
 }
 """printed name of every row key used in :data:`PAPER`"""
 

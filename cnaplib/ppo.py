@@ -75,6 +75,15 @@ class PPOConfig:
     """passes over the batch in one PPO update"""
     minibatch_size: int = 128
     """transitions per gradient step (the last minibatch of an epoch may be smaller)"""
+    clip_value_loss: bool = False
+    """clip the value loss as PPO2 and the original MuJoCo code do: the larger of the squared errors
+    of V and of ``V_old + clip(V - V_old, -clip, clip)``"""
+    bootstrap_truncated: bool = True
+    """a time-limit truncation bootstraps from V(final obs); False treats it as terminal, as the
+    dissertation's code did"""
+    normalise: bool = False
+    """normalise observations and scale rewards by running statistics (``cnaplib.envs.Normaliser``,
+    Stable-Baselines3's VecNormalize), as the original MuJoCo code did; frozen at evaluation"""
 
     def __post_init__(self):
         def check(name, ok, allowed):
@@ -100,6 +109,38 @@ class PPOConfig:
                 f"PPOConfig.steps_per_rollout={self.steps_per_rollout!r} is invalid: set exactly "
                 "one of them, the other to None"
             )
+
+    EXTENSIONS = ("clip_value_loss", "bootstrap_truncated", "normalise")
+    """fields added for the MuJoCo protocol: :meth:`params` records them only where they differ
+    from their defaults, so the runs declared before them keep their spec"""
+
+    def params(self) -> dict:
+        """The configuration as a run's parameters (``PPOConfig(**params)`` rebuilds it)."""
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        return {k: v for k, v in dataclasses.asdict(self).items() if k not in self.EXTENSIONS or v != defaults[k]}
+
+    @classmethod
+    def mujoco(cls, total_steps: int = 1_000_000, **overrides) -> PPOConfig:
+        """PPO as the dissertation's code ran it on MuJoCo (its ``training/mujoco.py``, section 4.4).
+
+        One environment, rollouts of 2048 steps, 10 epochs of 32 minibatches (64 transitions), Adam
+        at 3e-4, clip 0.2, gradient norm 0.5; no entropy bonus (its coefficient is hard-coded to 0);
+        discounted Monte-Carlo returns bootstrapped at the rollout's end (``use_gae=False``: GAE
+        with lambda = 1 is the same estimate) with time-limit truncations treated as terminal; a
+        clipped value loss; observations and rewards normalised. Its value loss is
+        ``0.5 * 0.5 * MSE``; ours is ``value_coef * MSE``, so ``value_coef = 0.25``. The TransE
+        loss keeps its coefficient 0.001. ``total_steps``: the budget, rounded up to whole
+        rollouts (the original's default is 10 million).
+        """
+        if not _is_int(total_steps) or total_steps < 1:
+            raise ValueError(f"total_steps={total_steps!r} is invalid: must be an int >= 1")
+        steps = overrides.pop("steps_per_rollout", 2048)
+        base = dict(n_envs=1, steps_per_rollout=steps, episodes_per_rollout=None,
+                    n_rollouts=math.ceil(total_steps / steps), ppo_epochs=10, minibatch_size=64,
+                    lr=3e-4, clip=0.2, gamma=0.99, gae_lambda=1.0, value_coef=0.25,
+                    entropy_coef=0.0, max_grad_norm=0.5, clip_value_loss=True,
+                    bootstrap_truncated=False, normalise=True)
+        return cls(**{**base, **overrides})
 
     @classmethod
     def dissertation(cls, env_id: str, **overrides) -> PPOConfig:
@@ -236,7 +277,8 @@ def collect_rollout(agent, envs, obs, log: EpisodeLog, *, steps=None, episodes=N
         if done.any():
             buf["next_obs"][t][done] = np.stack(infos["final_obs"][done])
         buf["rewards"][t], buf["terminated"][t], buf["truncated"][t] = reward, terminated, truncated
-        finished += log.record(reward, done)
+        # Episode returns in the environment's own units, also where the rewards are scaled
+        finished += log.record(infos["raw_reward"] if "raw_reward" in infos else reward, done)
         if episodes is not None and finished >= episodes:
             length = t + 1
             break
@@ -276,10 +318,16 @@ def compute_gae(rewards, values, next_values, terminated, truncated, gamma, lam)
 
 
 def make_batch(rollout: Rollout, config: PPOConfig) -> dict[str, Tensor]:
-    """The flat (T * N) training batch of a rollout, with advantages and returns."""
+    """The flat (T * N) training batch of a rollout, with advantages and returns.
+
+    Without ``config.bootstrap_truncated`` a truncated step counts as terminal (V(s') = 0).
+    """
+    terminated, truncated = rollout.terminated, rollout.truncated
+    if not config.bootstrap_truncated:
+        terminated, truncated = terminated | truncated, torch.zeros_like(truncated)
     advantages, returns = compute_gae(
-        rollout.rewards, rollout.values, rollout.next_values, rollout.terminated,
-        rollout.truncated, config.gamma, config.gae_lambda,
+        rollout.rewards, rollout.values, rollout.next_values, terminated, truncated,
+        config.gamma, config.gae_lambda,
     )
     batch = rollout.flat()
     batch["advantages"], batch["returns"] = advantages.flatten(), returns.flatten()
@@ -294,27 +342,32 @@ LOSS_PARTS = ("policy", "value", "entropy", "clip_fraction", "approx_kl")
 
 
 def ppo_loss(logprobs, old_logprobs, advantages, values, returns, entropy, *,
-             clip=0.2, value_coef=0.5, entropy_coef=0.01):
+             clip=0.2, value_coef=0.5, entropy_coef=0.01, old_values=None):
     """The PPO objective L^{CLIP+VF+S} (equation A.1.1) as a loss to minimise; inputs (B,).
 
     Returns the total ``-L^CLIP + c_vf L^VF - c_s S`` and its parts (floats): ``policy``
     (= -L^CLIP), ``value`` (mean squared error, A.1.6), ``entropy``, ``clip_fraction`` and
-    ``approx_kl``.
+    ``approx_kl``. With ``old_values`` (the rollout's V), the value error is clipped as PPO2's:
+    the larger of ``(V - R)^2`` and ``(V_old + clip(V - V_old, -clip, clip) - R)^2``.
     """
     total, parts = _loss_and_parts(logprobs, old_logprobs, advantages, values, returns, entropy,
-                                   clip, value_coef, entropy_coef)
+                                   clip, value_coef, entropy_coef, old_values)
     return total, dict(zip(LOSS_PARTS, parts.tolist()))
 
 
 def _loss_and_parts(logprobs, old_logprobs, advantages, values, returns, entropy, clip, value_coef,
-                    entropy_coef):
+                    entropy_coef, old_values=None):
     """:func:`ppo_loss` with the parts as one detached tensor (LOSS_PARTS order): an update reads
     them out once, not five ``.item()`` calls per minibatch."""
     log_ratio = logprobs - old_logprobs
     ratio = log_ratio.exp()
     surrogate = torch.min(ratio * advantages, ratio.clamp(1 - clip, 1 + clip) * advantages)
     policy_loss = -surrogate.mean()
-    value_loss = (values - returns).pow(2).mean()
+    if old_values is None:
+        value_loss = (values - returns).pow(2).mean()
+    else:
+        clipped = old_values + (values - old_values).clamp(-clip, clip)
+        value_loss = torch.max((values - returns).pow(2), (clipped - returns).pow(2)).mean()
     entropy = entropy.mean()
     total = policy_loss + value_coef * value_loss - entropy_coef * entropy
     with torch.no_grad():
@@ -352,7 +405,7 @@ def ppo_update(agent, optimizer, batch, config: PPOConfig, *, generator=None) ->
             loss, parts = _loss_and_parts(
                 dist.log_prob(batch["actions"][i]), batch["logprobs"][i], advantages[i], values,
                 batch["returns"][i], dist.entropy(), config.clip, config.value_coef,
-                config.entropy_coef,
+                config.entropy_coef, batch["values"][i] if config.clip_value_loss else None,
             )
             aux = None if auxiliary_loss is None else auxiliary_loss(
                 batch["obs"][i], batch["actions"][i], batch["next_obs"][i])
@@ -392,7 +445,7 @@ def run_seeds(seed: int) -> tuple[int, int, int]:
 
 @torch.no_grad()
 def evaluate_episodes(agent, env_id, n_episodes=100, *, seed, greedy=True, env_kwargs=None,
-                      batched_env=None, threads=1) -> np.ndarray:
+                      batched_env=None, threads=1, normalise=None) -> np.ndarray:
     """The returns of ``n_episodes`` test episodes, one per copy of the environment.
 
     All copies run together so the policy sees one batch per step (only the unfinished copies);
@@ -400,7 +453,9 @@ def evaluate_episodes(agent, env_id, n_episodes=100, *, seed, greedy=True, env_k
     samples (from a torch RNG seeded with ``seed``, leaving the global one untouched).
     ``batched_env``: use a batched numpy implementation (``make_vector_env``'s
     "vector_entry_point": CartPole, Acrobot, MountainCar); default: where one exists.
-    ``threads``: torch threads meanwhile (see ``torch_threads``).
+    ``threads``: torch threads meanwhile (see ``torch_threads``). ``normalise``: a function the
+    observations pass through before the agent sees them (a trained ``Normaliser``'s frozen
+    ``normalise_frozen``); the returns stay in the environment's units.
     """
     if not _is_int(n_episodes) or not 1 <= n_episodes < SEED_BLOCK:
         raise ValueError(f"n_episodes={n_episodes!r} is invalid: must be an int in "
@@ -412,6 +467,8 @@ def evaluate_episodes(agent, env_id, n_episodes=100, *, seed, greedy=True, env_k
 
     @torch.inference_mode()
     def act(obs):
+        if normalise is not None:
+            obs = normalise(obs)
         dist, _ = agent.policy_and_value(torch.as_tensor(obs, dtype=torch.float32, device=device))
         return (dist.mode if greedy else dist.sample()).cpu().numpy()
 
@@ -447,10 +504,10 @@ def evaluate_episodes(agent, env_id, n_episodes=100, *, seed, greedy=True, env_k
 
 
 def evaluate(agent, env_id, n_episodes=100, *, seed, greedy=True, env_kwargs=None,
-             threads=1) -> float:
+             threads=1, normalise=None) -> float:
     """Mean episodic reward over ``n_episodes`` test episodes (section 3.5.2)."""
     return float(evaluate_episodes(agent, env_id, n_episodes, seed=seed, greedy=greedy,
-                                   env_kwargs=env_kwargs, threads=threads).mean())
+                                   env_kwargs=env_kwargs, threads=threads, normalise=normalise).mean())
 
 
 # ---------------------------------------------------------------------------------- training
@@ -491,7 +548,7 @@ class TrainResult:
 
 
 def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, eval_episodes=100,
-          eval_greedy=True, progress=True, env_kwargs=None, threads=1) -> TrainResult:
+          eval_greedy=True, progress=True, env_kwargs=None, threads=1, normaliser=None) -> TrainResult:
     """Train ``agent`` with PPO on ``env_id`` within ``config``'s budget.
 
     Evaluations (after each update with ``eval_every_update``, and of the final policy) act with
@@ -500,6 +557,9 @@ def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, ev
     Seeds torch (initialise the agent after ``torch.manual_seed`` yourself for identical weights),
     the environments and the minibatch order from ``seed``: one seed, one result.
     ``threads``: torch threads meanwhile (see ``torch_threads``; None leaves torch's setting).
+    ``normaliser``: with ``config.normalise``, the ``cnaplib.envs.Normaliser`` the training
+    environments update (pass one to keep its statistics with the agent; default: a fresh one);
+    evaluations see observations through it, frozen.
     """
     start = time.perf_counter()
     train_seed, eval_seed, test_seed = run_seeds(seed)
@@ -509,6 +569,15 @@ def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, ev
     # SAME_STEP autoreset; batched numpy copies where we have them (the same episodes, bit for bit)
     mode = "vector_entry_point" if env_id in BATCHED_ENVS else "sync"
     envs = make_vector_env(env_id, config.n_envs, vectorization_mode=mode, **env_kwargs)
+    if config.normalise:
+        from cnaplib.envs import NormaliseVector, Normaliser
+
+        if normaliser is None:
+            normaliser = Normaliser(envs.single_observation_space.shape, config.n_envs, config.gamma)
+        envs = NormaliseVector(envs, normaliser)
+    elif normaliser is not None:
+        raise ValueError("normaliser was given, but config.normalise is False: set it, or pass none")
+    normalise = None if normaliser is None else normaliser.normalise_frozen
     obs, _ = envs.reset(seed=train_seed)
     optimizer = make_optimizer(agent, config.lr)
     log, losses, eval_means, eval_steps, eval_time = EpisodeLog(config.n_envs), [], [], [], 0.0
@@ -530,7 +599,7 @@ def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, ev
                     t = time.perf_counter()
                     eval_means.append(evaluate(agent, env_id, eval_episodes, seed=eval_seed,
                                                greedy=eval_greedy, env_kwargs=env_kwargs,
-                                               threads=None))
+                                               threads=None, normalise=normalise))
                     eval_steps.append(log.steps)
                     eval_time += time.perf_counter() - t
                 recent = np.mean(log.returns[-10:]) if log.returns else float("nan")
@@ -541,7 +610,7 @@ def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, ev
         envs.close()
         t = time.perf_counter()
         final = evaluate(agent, env_id, eval_episodes, seed=test_seed, greedy=eval_greedy,
-                         env_kwargs=env_kwargs, threads=None)
+                         env_kwargs=env_kwargs, threads=None, normalise=normalise)
         eval_time += time.perf_counter() - t
     return TrainResult(
         episode_returns=log.returns, episode_lengths=log.lengths, episode_end_steps=log.end_steps,

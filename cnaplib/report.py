@@ -52,8 +52,9 @@ class TableSpec:
 
     name: str
     """its id, e.g. 'table-4.1.1' (the dissertation's numbering)"""
-    experiment: str
-    """the experiment (cnaplib.experiments.EXPERIMENTS) whose results feed it"""
+    experiment: str | tuple[str, ...]
+    """the experiment (cnaplib.experiments.EXPERIMENTS) whose results feed it, or several (their
+    run ids must differ)"""
     rows: tuple[str, ...]
     """row keys, in printed order"""
     columns: tuple[str, ...]
@@ -68,6 +69,10 @@ class TableSpec:
     """what n counts, for the printed table"""
     decimals: int | None = None
     """decimals of our numbers, if not the metric's default (Table 4.3's rewards lie near 0)"""
+
+    @property
+    def experiments(self) -> tuple[str, ...]:
+        return (self.experiment,) if isinstance(self.experiment, str) else tuple(self.experiment)
 
 
 def _family_size_run(row: str, column: str, budget: str) -> list[str]:
@@ -146,6 +151,27 @@ for _name in ("table-4.3.1", "table-4.3.2", "table-4.3.3"):
         _name, "table-4.3", PAPER_TABLES[_name].rows, PAPER_TABLES[_name].columns,
         ("best-during-training", "final"), _cnap_runs, _per_seed, items="seeds", decimals=2,
     )
+
+
+def _mujoco_runs(row: str, column: str, budget: str) -> list[str]:
+    """Table 4.4: the cell (agent or sampler, environment) is one run per seed, where its figure has that row."""
+    from .experiments.mujoco import FIGURES, ROWS, SEEDS, run_id
+
+    figure = next(name for name, envs in FIGURES.items() if column in envs)
+    rows = ROWS[figure] if row in ROWS[figure] else ()
+    return [run_id(row, column, seed) for seed in SEEDS[budget]] if rows else [f"{row}-not-in-{figure}"]
+
+
+def _table_4_4() -> TableSpec:
+    from .experiments.mujoco import FIGURES, ROWS
+
+    rows = tuple(dict.fromkeys(row for name in FIGURES for row in ROWS[name]))
+    columns = tuple(env for envs in FIGURES.values() for env in envs)
+    return TableSpec("table-4.4", tuple(FIGURES), rows, columns, ("final", "best-during-training"), _mujoco_runs,
+                     _per_seed, items="seeds", decimals=1)
+
+
+TABLES["table-4.4"] = _table_4_4()
 """every report table, by name"""
 
 
@@ -163,8 +189,21 @@ def _needed_runs(spec: TableSpec, budget: str) -> set[str]:
 def available_budget(name: str, results_dir: str | Path = RESULTS_DIR) -> str:
     """``full`` if every run table ``name`` needs has a current full-budget result, else ``quick``."""
     spec = get_table(name)
-    full = load_results(spec.experiment, "full", results_dir)
+    full = _load(spec, "full", results_dir)
     return "full" if _needed_runs(spec, "full") <= set(full) else "quick"
+
+
+def _load(spec: TableSpec, budget: str, results_dir) -> dict[str, dict]:
+    """The stored results of every experiment of ``spec``, by run id."""
+    return {k: v for experiment in spec.experiments for k, v in load_results(experiment, budget, results_dir).items()}
+
+
+def _verification(spec: TableSpec, budget: str, results_dir: Path) -> dict | None:
+    """The latest verification of each experiment of ``spec``, their outcomes together."""
+    found = [v for e in spec.experiments if (v := latest_verification(e, budget, results_dir)) is not None]
+    if not found:
+        return None
+    return {"at": max(v["at"] for v in found), "outcomes": [o for v in found for o in v["outcomes"]]}
 
 
 def table(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> pd.DataFrame:
@@ -175,9 +214,10 @@ def table(name: str, budget: str | None = None, results_dir: str | Path = RESULT
     the dissertation's ``± std`` is over its 40 test graphs; ``n`` counts the items.
     """
     spec = get_table(name)
-    get_experiment(spec.experiment)  # fail early on a table wired to an unknown experiment
+    for experiment in spec.experiments:
+        get_experiment(experiment)  # fail early on a table wired to an unknown experiment
     budget = available_budget(name, results_dir) if budget is None else check_budget(budget)
-    results = load_results(spec.experiment, budget, results_dir)
+    results = _load(spec, budget, results_dir)
     paper = PAPER.get(name, {})
     lines = []
     for row in spec.rows:
@@ -197,8 +237,8 @@ def table(name: str, budget: str | None = None, results_dir: str | Path = RESULT
     df.attrs.update(
         table=name,
         eval_episodes=sorted({r["spec"]["params"]["eval_episodes"] for r in used if "eval_episodes" in r["spec"]["params"]}),
-        code=code_summary({r["spec"]["run_id"]: r for r in used}, Path(results_dir) / budget / spec.experiment),
-        verification=latest_verification(spec.experiment, budget, Path(results_dir)),
+        code=code_summary({r["spec"]["run_id"]: r for r in used}, Path(results_dir) / budget / spec.experiments[0]),
+        verification=_verification(spec, budget, Path(results_dir)),
     )
     return df
 
@@ -301,18 +341,18 @@ def provenance(df: pd.DataFrame) -> str:
     if len(missing) and name in TABLES:
         spec = TABLES[name]
         for budget in sorted(set(df["budget"])):
-            declared = {run.run_id for run in runs_of(spec.experiment, budget)}
+            declared = {run.run_id for e in spec.experiments for run in runs_of(e, budget)}
             cells = [(r, c) for r, c in missing.itertuples(index=False)]
             outside = [cell for cell in cells if not set(spec.cell_runs(*cell, budget)) <= declared]
             if len(cells) > len(outside):
                 text += (
                     f"; {len(cells) - len(outside)} cells have no result yet "
-                    f"(python -m cnaplib reproduce {spec.experiment} --budget {budget})"
+                    f"(python -m cnaplib reproduce {' / '.join(spec.experiments)} --budget {budget})"
                 )
             if outside:
                 text += f"; {len(outside)} cells are not part of the {budget} budget"
     if "code" in df.attrs:
-        text += "\n" + describe(df.attrs["code"], df.attrs.get("verification"), TABLES[name].experiment if name in TABLES else "")
+        text += "\n" + describe(df.attrs["code"], df.attrs.get("verification"), " / ".join(TABLES[name].experiments) if name in TABLES else "")
     if name in PAPER_TABLES:
         text += f"\ndissertation: std over {PAPER_TABLES[name].spread}"
     return text

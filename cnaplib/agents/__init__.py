@@ -23,27 +23,30 @@ from typing import Sequence
 
 from .actions import action_nvec, all_actions, check_nvec, encode_actions
 from .baseline import PPOBaseline
+from .cnap import CNAP, N_NEIGHBOURS
 from .drawing import LatentTree, latent_tree
 from .encoder import EMBEDDING_DIM, HIDDEN_DIM, ConvEncoder, Encoder, layer_init
 from .transition import ReplayBuffer, Transition, transe_loss
-from .tree import GRAPHS, ImplicitLeaves, TreeExecutor, expand_tree, tree_message, tree_message_sent
+from .samplers import LEARNT, SAMPLERS, NeighbourSampler, make_sampler
+from .tree import GRAPHS, ImplicitLeaves, TreeExecutor, expand_sampled_tree, expand_tree, tree_message, tree_message_sent
 from .xlvin import MAX_TREE_WIDTH, TREE_CHUNK_LEAVES, XLVIN
 
 __all__ = [
-    "AGENTS", "ConvEncoder", "EMBEDDING_DIM", "Encoder", "GRAPHS", "HIDDEN_DIM", "ImplicitLeaves",
-    "LatentTree", "MAX_TREE_WIDTH", "PPOBaseline", "ReplayBuffer", "TREE_CHUNK_LEAVES",
+    "AGENTS", "CNAP", "ConvEncoder", "EMBEDDING_DIM", "Encoder", "GRAPHS", "HIDDEN_DIM", "ImplicitLeaves",
+    "LEARNT", "LatentTree", "MAX_TREE_WIDTH", "N_NEIGHBOURS", "NeighbourSampler", "PPOBaseline", "SAMPLERS", "ReplayBuffer", "TREE_CHUNK_LEAVES",
     "Transition", "TreeExecutor", "XLVIN", "action_nvec", "all_actions", "check_nvec",
-    "encode_actions", "expand_tree", "latent_tree", "layer_init", "make_agent", "transe_loss",
+    "encode_actions", "expand_sampled_tree", "expand_tree", "latent_tree", "layer_init", "make_agent", "make_sampler", "transe_loss",
     "tree_message", "tree_message_sent",
 ]
 
-AGENTS = {"ppo": None, "xlvin-r": "erdos-renyi-20x8", "xlvin-b": "binary-tree"}
-"""agent name -> the pretrained executor it plans with (section 4.2)"""
+AGENTS = {"ppo": None, "xlvin-r": "erdos-renyi-20x8", "xlvin-b": "binary-tree", "cnap-r": "erdos-renyi-mujoco"}
+"""agent name -> the pretrained executor it plans with (sections 4.2 and 4.4)"""
 
 
 def make_agent(name: str, obs_dim: int, n_actions: int | Sequence[int], *, depth: int = 1, seed: int = 0,
                device: str | None = None, **kwargs) -> PPOBaseline:
-    """Build an agent by name: "ppo" (baseline), "xlvin-r" or "xlvin-b" (section 4.2).
+    """Build an agent by name: "ppo" (baseline), "xlvin-r" or "xlvin-b" (section 4.2), or "cnap-r",
+    CNAP with neighbour sampling (section 4.4: pass ``sampler``, ``n_neighbours``, ...).
 
     ``n_actions``: an int (Discrete), or the nvec of a MultiDiscrete space (CNAP, section 3.4).
     ``device``: where it lives, "cpu" or "cuda" (default :func:`cnaplib.devices.current_device`,
@@ -60,6 +63,8 @@ def make_agent(name: str, obs_dim: int, n_actions: int | Sequence[int], *, depth
     device = current_device() if device is None else resolve_device(device, "device")
     if name == "ppo":
         agent = PPOBaseline(obs_dim, n_actions, seed=seed, **kwargs)
+    elif name == "cnap-r":
+        agent = CNAP(obs_dim, n_actions, AGENTS[name], depth, seed=seed, **kwargs)
     else:
         agent = XLVIN(obs_dim, n_actions, AGENTS[name], depth, seed=seed, **kwargs)
     return agent.to(device)

@@ -163,3 +163,43 @@ class TreeExecutor(nn.Module):
             h[level] = _level_update(self.processor, parents, children @ w_send.T, edge_part, w_recv, self.graphs)
         root = self.output_layer(h[0][:, 0])  # (B, k)
         return (root, h) if return_nodes else root
+
+    def forward_sampled(self, levels: list[torch.Tensor], level_features: list[torch.Tensor], *,
+                        return_nodes: bool = False):
+        """:meth:`forward` on a tree whose nodes have children of their own (CNAP's sampled trees).
+
+        ``level_features[l]`` (B, P_l, K, F): the one-hot actions of the K children of each of the
+        P_l nodes of level l; the levels are ``[(B, 1, k), (B, K, k), ..., (B, K^t, k)]`` as
+        :func:`expand_sampled_tree` grows them. The edges' part of the messages now differs per
+        node, so it is computed per level. Where every node has the same children this equals
+        :meth:`forward` (tests check it).
+        """
+        w_recv, w_send, w_edge = self.processor.message.weight.split(self.processor.hidden_dim, dim=1)
+        h = [self.input_layer(z) for z in levels]
+        for level in reversed(range(len(levels) - 1)):
+            parents, features = h[level], level_features[level]  # (B, P, H), (B, P, K, F)
+            children = h[level + 1].unflatten(1, features.shape[1:3])  # (B, P, K, H)
+            edge_part = self.edge_embeddings(features) @ w_edge.T  # (B, P, K, H)
+            h[level] = _level_update(self.processor, parents, children @ w_send.T, edge_part, w_recv, self.graphs)
+        root = self.output_layer(h[0][:, 0])
+        return (root, h) if return_nodes else root
+
+
+def expand_sampled_tree(z: torch.Tensor, transition: Transition, sample, encode, depth: int):
+    """Grow a tree whose every node draws its own children: (levels, per-level one-hot features, actions).
+
+    ``sample(parents (B, P, k)) -> actions (B, P, K, D)``; ``encode(actions) -> (B, P, K, F)``.
+    The children of node i of a level are nodes ``i*K .. i*K + K-1`` of the next, as in
+    :func:`expand_tree`; levels ``[(B, 1, k), (B, K, k), ..., (B, K^depth, k)]``.
+    """
+    levels, features, actions = [z[:, None, :]], [], []
+    for _ in range(depth):
+        parents = levels[-1]  # (B, P, k)
+        with torch.no_grad():  # a draw has no gradient; the learnt samplers learn from their own loss
+            drawn = sample(parents)
+        f = encode(drawn)  # (B, P, K, F)
+        children = parents[:, :, None, :] + transition(parents[:, :, None, :], f)  # (B, P, K, k)
+        levels.append(children.flatten(1, 2))
+        features.append(f)
+        actions.append(drawn)
+    return levels, features, actions

@@ -126,6 +126,10 @@ class XLVIN(PPOBaseline):
 
         Before the buffer holds anything, the batch's own next observations, shuffled, serve.
         """
+        return self._transe_and_z(obs, actions, next_obs)[0]
+
+    def _transe_and_z(self, obs, actions, next_obs) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`auxiliary_loss` and the embeddings z of ``obs`` it computed on the way (B, k)."""
         obs, next_obs = _as_obs(obs), _as_obs(next_obs)
         if len(self.replay):
             negatives = self.replay.sample(len(obs)).to(obs.device)
@@ -136,7 +140,7 @@ class XLVIN(PPOBaseline):
         both = torch.cat([obs.flatten(1), next_obs.flatten(1), negatives.flatten(1)])
         z, z_next, z_negative = self.encoder(both).split(len(obs))
         z_pred_next = z + self.transition(z, encode_actions(actions, self.nvec).to(z.device))
-        return transe_loss(z_pred_next, z_next, z_negative, self.hinge)
+        return transe_loss(z_pred_next, z_next, z_negative, self.hinge), z
 
     def on_rollout(self, obs, actions, next_obs) -> None:
         """Remember the rollout's next observations as future negatives."""

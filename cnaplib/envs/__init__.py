@@ -1,5 +1,6 @@
-"""Environments: gymnasium's classic control (appendix A.4.1), action discretisation (section 3.4.1)
-and the discretised MountainCarContinuous of section 4.3."""
+"""Environments: gymnasium's classic control (appendix A.4.1), action discretisation (section 3.4.1),
+the discretised MountainCarContinuous of section 4.3 and the discretised MuJoCo tasks of section 4.4
+(with observation/reward normalisation)."""
 
 from cnaplib.envs.classic import (
     BATCHED_ENVS,
@@ -13,7 +14,7 @@ from cnaplib.envs.classic import (
     make_vector_env,
     max_episode_steps,
 )
-from cnaplib.envs.discretise import DiscretiseActions, bin_centres
+from cnaplib.envs.discretise import BIN_LAYOUTS, DiscretiseActions, bin_centres, bin_values
 from cnaplib.envs.maze import (
     BUMP_REWARD,
     GOAL_REWARD,
@@ -38,10 +39,30 @@ from cnaplib.envs.continuous import (  # registers cnaplib/DiscretisedMountainCa
     make_discretised_mountain_car,
     quiet_mujoco,
 )
+from cnaplib.envs.mujoco import (  # registers cnaplib/DiscretisedSwimmer-v5 and the others
+    DISCRETISED_MUJOCO_IDS,
+    MUJOCO_BIN_LAYOUT,
+    MUJOCO_BINS,
+    MUJOCO_ENV_IDS,
+    Normaliser,
+    NormaliseVector,
+    RunningMeanStd,
+    make_discretised_mujoco,
+)
 
 __all__ = [
+    "BIN_LAYOUTS",
     "DiscretiseActions",
     "bin_centres",
+    "bin_values",
+    "DISCRETISED_MUJOCO_IDS",
+    "MUJOCO_BIN_LAYOUT",
+    "MUJOCO_BINS",
+    "MUJOCO_ENV_IDS",
+    "Normaliser",
+    "NormaliseVector",
+    "RunningMeanStd",
+    "make_discretised_mujoco",
     "DISCRETISED_MCC_ID",
     "DiscretisedMountainCarContinuousVectorEnv",
     "make_discretised_mountain_car",

@@ -265,7 +265,7 @@ def _runs(budget: str) -> list[RunSpec]:
             "encoder": encoder,  # "conv": cnaplib.agents.ConvEncoder on the (3, H, W) grid; "mlp": flattened
             "seed": seed,
             "curriculum": dataclasses.asdict(config),
-            "ppo": dataclasses.asdict(config.ppo()),
+            "ppo": config.ppo().params(),
             "executor": AGENTS[AGENT],
             "executor_sha256": pretrained_info(AGENTS[AGENT])["sha256"],
         })

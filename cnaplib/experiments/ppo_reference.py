@@ -16,7 +16,6 @@ its policy and value networks are separate MLPs (ours share an encoder).
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import warnings
 
@@ -115,7 +114,7 @@ def _runs(budget: str) -> list[RunSpec]:
                     "env_kwargs": env_kwargs,
                     "seed": seed,
                     "eval_episodes": EVAL_EPISODES[budget],
-                    "ppo": dataclasses.asdict(reference_config(column, budget)),
+                    "ppo": reference_config(column, budget).params(),
                 }
                 runs.append(RunSpec("ppo-reference", seed_run_id(implementation, column, seed), params))
     return runs

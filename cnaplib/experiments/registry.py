@@ -23,6 +23,9 @@ CATALOGUE = {
     "ppo-reference": "cnaplib.experiments.ppo_reference",
     "table-4.3": "cnaplib.experiments.table_4_3",
     "figure-4.2.2": "cnaplib.experiments.figure_4_2_2",
+    "figure-4.4.2": "cnaplib.experiments.figure_4_4_2",
+    "figure-4.4.3": "cnaplib.experiments.figure_4_4_3",
+    "figure-4.4.4": "cnaplib.experiments.figure_4_4_4",
 }
 """experiment name -> the module that declares it (as ``EXPERIMENT``)"""
 
@@ -32,6 +35,9 @@ OUTPUTS = {
     "ppo-reference": ("ppo-reference",),
     "table-4.3": ("table-4.3.1", "table-4.3.2", "table-4.3.3"),
     "figure-4.2.2": ("figure-4.2.2",),
+    "figure-4.4.2": ("figure-4.4.2", "table-4.4"),
+    "figure-4.4.3": ("figure-4.4.3", "table-4.4"),
+    "figure-4.4.4": ("figure-4.4.4", "table-4.4"),
 }
 """experiment name -> the report tables and figures it feeds (each declaration must agree)"""
 

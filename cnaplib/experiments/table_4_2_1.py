@@ -14,7 +14,6 @@ baseline against a well-known implementation.
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import torch
@@ -74,7 +73,7 @@ def _runs(budget: str) -> list[RunSpec]:
                     "seed": seed,
                     "depth": DEPTH,
                     "eval_episodes": EVAL_EPISODES[budget],
-                    "ppo": dataclasses.asdict(config),
+                    "ppo": config.params(),
                     "executor": executor,
                     "executor_sha256": sha256,
                 }

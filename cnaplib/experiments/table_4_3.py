@@ -17,7 +17,6 @@ The budget is the dissertation's for this environment (its code: 20 rollouts of 
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 
@@ -73,7 +72,7 @@ def _runs(budget: str) -> list[RunSpec]:
     from ..agents import AGENTS
     from ..weights import pretrained_info
 
-    config = dataclasses.asdict(dissertation_config(budget))
+    config = dissertation_config(budget).params()
     runs = []
     for row, bins, depth in settings():
         if budget == "quick" and depth > QUICK_MAX_DEPTH:

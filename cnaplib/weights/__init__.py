@@ -72,6 +72,12 @@ PRETRAINED: dict[str, PretrainedSpec] = {
         "erdos-renyi", 20, 8, "XLVIN-R / CNAP-R (section 4.2)", validate_on=("erdos-renyi", "barabasi-albert")
     ),
     "binary-tree": PretrainedSpec("binary-tree", None, 2, "XLVIN-B / CNAP-B (section 4.2)", validate_on=("binary-tree",)),
+    # The original MuJoCo code's executor: width 64 like its encoder and transition, layer
+    # normalisation, max aggregation (section 4.4, appendix A.5).
+    "erdos-renyi-mujoco": PretrainedSpec(
+        "erdos-renyi", 20, 8, "CNAP-R on MuJoCo (section 4.4)", validate_on=("erdos-renyi", "barabasi-albert"),
+        config=ExecutorConfig(hidden_dim=64, aggregation="max", layernorm=True),
+    ),
 }
 
 

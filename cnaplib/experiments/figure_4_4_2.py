@@ -1,0 +1,5 @@
+"""Figure 4.4.2: its runs are declared in :mod:`cnaplib.experiments.mujoco`."""
+
+from .mujoco import mujoco_experiment
+
+EXPERIMENT = mujoco_experiment("figure-4.4.2")

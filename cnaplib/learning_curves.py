@@ -1,0 +1,131 @@
+"""Figures 4.4.2-4.4.4: learning curves on MuJoCo, mean over seeds with a band, one panel per
+environment (:mod:`cnaplib.experiments.mujoco` declares the runs).
+
+:func:`curve_data` gathers the numbers as tidy DataFrames, :func:`draw` makes one matplotlib
+figure, :func:`summary_text` prints the numbers behind it. :mod:`cnaplib.figures` dispatches
+``report figure-4.4.x`` here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .code_report import code_summary, describe, latest_verification
+from .experiments import RESULTS_DIR, check_budget, load_results, runs_of
+from .paper import DISPLAY_NAMES
+
+CURVE_FIGURES = ("figure-4.4.2", "figure-4.4.3", "figure-4.4.4")
+
+
+def available_budget(name: str, results_dir: str | Path = RESULTS_DIR) -> str:
+    """``full`` if any full-budget run of the figure has a result (the full set takes several
+    sessions of background running, so the figure shows what has finished), else ``quick``."""
+    return "full" if load_results(name, "full", results_dir) else "quick"
+
+
+def curve_data(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> dict[str, pd.DataFrame]:
+    """``curves``: one line per (environment, row, seed, steps) with the mean return of the last
+    100 training episodes; ``summary``: one line per (environment, row) with ``final`` and
+    ``best-during-training`` over seeds (mean, std, n) and the seeds declared."""
+    budget = available_budget(name, results_dir) if budget is None else check_budget(budget)
+    results = load_results(name, budget, results_dir)
+    declared: dict[tuple[str, str], int] = {}
+    for run in runs_of(name, budget):
+        key = (run.params["env"], run.params["row"])
+        declared[key] = declared.get(key, 0) + 1
+    curves, per_seed = [], []
+    for result in results.values():
+        p = result["spec"]["params"]
+        for steps, value in zip(result["curve"]["steps"], result["curve"]["mean_return"]):
+            if value is not None:
+                curves.append({"env": p["env"], "row": p["row"], "seed": p["seed"], "steps": steps, "mean_return": value})
+        per_seed.append({"env": p["env"], "row": p["row"], "seed": p["seed"], "final": result["final"],
+                         "best-during-training": result["best-during-training"], "train_seconds": result.get("train_seconds")})
+    seeds = pd.DataFrame(per_seed, columns=["env", "row", "seed", "final", "best-during-training", "train_seconds"])
+    lines = []
+    for (env, row), n_declared in declared.items():
+        mine = seeds[(seeds.env == env) & (seeds.row == row)]
+        line = {"env": env, "row": row, "n": len(mine), "declared": n_declared}
+        for metric in ("final", "best-during-training"):
+            values = mine[metric].astype(float)
+            line[f"{metric} mean"] = values.mean() if len(values) else np.nan
+            line[f"{metric} std"] = values.std(ddof=0) if len(values) else np.nan
+        line["minutes per run"] = mine.train_seconds.astype(float).mean() / 60 if len(mine) else np.nan
+        lines.append(line)
+    out = {"curves": pd.DataFrame(curves, columns=["env", "row", "seed", "steps", "mean_return"]),
+           "summary": pd.DataFrame(lines)}
+    code = code_summary(results, Path(results_dir) / budget / name)
+    verification = latest_verification(name, budget, Path(results_dir))
+    for df in out.values():
+        df.attrs.update(figure=name, budget=budget, code=code, verification=verification)
+    return out
+
+
+def draw(data: dict[str, pd.DataFrame]):
+    """One figure, a panel per environment: each row's mean curve over seeds, band ± one std."""
+    import matplotlib.pyplot as plt
+
+    curves, summary = data["curves"], data["summary"]
+    envs = list(dict.fromkeys(summary.env))
+    fig, axes = plt.subplots(1, len(envs), figsize=(6.5 * len(envs), 4.2), squeeze=False)
+    rows = list(dict.fromkeys(summary.row))
+    colours = {row: f"C{i % 10}" for i, row in enumerate(rows)}
+    for ax, env in zip(axes[0], envs):
+        for row in rows:
+            mine = curves[(curves.env == env) & (curves.row == row)]
+            if mine.empty:
+                continue
+            by_step = mine.groupby("steps").mean_return.agg(["mean", "std", "count"]).fillna(0.0)
+            n = int(mine.seed.nunique())
+            ls = "--" if row.endswith("-untrained") or row in ("uniform", "sb3-ppo") else "-"
+            ax.plot(by_step.index, by_step["mean"], ls, color=colours[row], lw=1.4, label=f"{DISPLAY_NAMES.get(row, row)} ({n})")
+            ax.fill_between(by_step.index, by_step["mean"] - by_step["std"], by_step["mean"] + by_step["std"],
+                            color=colours[row], alpha=0.15, lw=0)
+        ax.set(title=env, xlabel="environment steps", ylabel="mean return, last 100 training episodes")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(title="row (seeds)", loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+    budget = summary.attrs.get("budget", "?")
+    fig.suptitle(f"{data['summary'].attrs.get('figure', '').replace('figure-', 'Figure ')}: learning curves "
+                 f"({budget} budget; line: mean over seeds, band: ± one std)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def summary_text(data: dict[str, pd.DataFrame]) -> str:
+    """The numbers behind the figure: final and best-during-training per row, with seeds counted."""
+    summary = data["summary"]
+    name = summary.attrs.get("figure", "")
+    table = summary.copy()
+    table["row"] = [DISPLAY_NAMES.get(r, r) for r in table.row]
+    text = [f"{name.replace('figure-', 'Figure ')} ({summary.attrs.get('budget')} budget): final = greedy policy on fresh test "
+            "episodes; best = largest mean of the last 100 training episodes; n of declared seeds",
+            table.round(1).to_string(index=False)]
+    if "code" in summary.attrs:
+        text.append(describe(summary.attrs["code"], summary.attrs.get("verification"), name))
+    return "\n".join(text)
+
+
+def save(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> tuple[str, list[Path]]:
+    """Draw figure ``name`` into ``results_dir/<budget>/<name>/<name>.png``; return its text and the path."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    data = curve_data(name, budget, results_dir)
+    budget = data["summary"].attrs["budget"]
+    if data["curves"].empty:
+        return f"{name}: no results yet (python -m cnaplib reproduce {name} --budget {budget})", []
+    out_dir = Path(results_dir) / budget / name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{name}.png"
+    fig = draw(data)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)  # written whole, then moved into place
+    tmp.replace(path)
+    plt.close(fig)
+    return summary_text(data), [path]
