@@ -69,6 +69,24 @@ def t_interval(values, confidence: float = 0.95) -> tuple[float, float]:
     return float(v.mean() - half), float(v.mean() + half)
 
 
+def welch_interval(a, b, confidence: float = 0.95) -> tuple[float, float]:
+    """(low, high): Welch's t-interval of ``mean(a) - mean(b)`` (unequal variances), one value per seed."""
+    from scipy import stats
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim != 1 or b.ndim != 1 or len(a) < 2 or len(b) < 2:
+        raise ValueError(f"a and b must be flat sequences of at least 2 numbers, got shapes {a.shape} and {b.shape}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    diff = a.mean() - b.mean()
+    if va + vb == 0:
+        return float(diff), float(diff)
+    dof = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+    half = stats.t.ppf((1 + confidence) / 2, dof) * np.sqrt(va + vb)
+    return float(diff - half), float(diff + half)
+
+
 def check_figure(name: str) -> str:
     if name not in FIGURES:
         raise ValueError(f"figure must be one of {list(FIGURES)}, got {name!r}")
@@ -198,4 +216,4 @@ def save_figure(name: str, budget: str | None = None, results_dir: str | Path = 
     return summary_text(data), paths
 
 
-__all__ = ["FIGURES", "available_budget", "draw", "figure_data", "save_figure", "summary_text"]
+__all__ = ["FIGURES", "available_budget", "draw", "figure_data", "graph_layout", "save_figure", "seed_values", "summary_text", "t_interval", "welch_interval"]

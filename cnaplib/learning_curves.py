@@ -109,6 +109,52 @@ def summary_text(data: dict[str, pd.DataFrame]) -> str:
     return "\n".join(text)
 
 
+def claim_verdicts(budget: str | None = None, results_dir: str | Path = RESULTS_DIR, metric: str = "final",
+                   confidence: float = 0.95) -> pd.DataFrame:
+    """Every claim of section 4.4.1 (:data:`cnaplib.paper.CURVE_CLAIMS`) against our runs.
+
+    Per claim: our mean ``metric`` of both rows, the difference ``better - worse`` with Welch's
+    t-interval over seeds, the seeds of each, and a verdict: *reproduced* (the interval lies above
+    0), *reversed* (below 0), *not shown* (it covers 0); for a claim of no difference,
+    *consistent* where the interval covers 0; *too few seeds* under 2 seeds a row.
+    """
+    from .figures import welch_interval
+    from .paper import CURVE_CLAIMS
+
+    lines, cache = [], {}
+    for claim in CURVE_CLAIMS:
+        if claim.figure not in cache:
+            cache[claim.figure] = curve_data(claim.figure, budget, results_dir)["summary"]
+        summary = cache[claim.figure]
+        runs = load_results(claim.figure, summary.attrs["budget"], results_dir)
+
+        def values(row):
+            chosen = sorted((r for r in runs.values() if r["spec"]["params"]["row"] == row and r["spec"]["params"]["env"] == claim.env),
+                            key=lambda r: r["spec"]["params"]["seed"])
+            return np.array([r[metric] for r in chosen if r[metric] is not None], dtype=float)
+
+        better, worse = values(claim.better), values(claim.worse)
+        line = {"figure": claim.figure, "env": claim.env, "claim": f"{DISPLAY_NAMES.get(claim.better, claim.better)} "
+                f"{'≈' if claim.similar else '>'} {DISPLAY_NAMES.get(claim.worse, claim.worse)}",
+                "dissertation": claim.quote, "n": f"{len(better)} / {len(worse)}",
+                "ours": better.mean() if len(better) else np.nan, "baseline": worse.mean() if len(worse) else np.nan,
+                "difference": better.mean() - worse.mean() if len(better) and len(worse) else np.nan,
+                "low": np.nan, "high": np.nan, "budget": summary.attrs["budget"]}
+        if len(better) < 2 or len(worse) < 2:
+            line["verdict"] = "too few seeds"
+        else:
+            line["low"], line["high"] = welch_interval(better, worse, confidence)
+            covers = line["low"] <= 0 <= line["high"]
+            if claim.similar:
+                line["verdict"] = "consistent" if covers else "reversed" if line["high"] < 0 else "not shown (CNAP better)"
+            else:
+                line["verdict"] = "not shown" if covers else "reproduced" if line["low"] > 0 else "reversed"
+        lines.append(line)
+    out = pd.DataFrame(lines)
+    out.attrs.update(metric=metric, confidence=confidence)
+    return out
+
+
 def save(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> tuple[str, list[Path]]:
     """Draw figure ``name`` into ``results_dir/<budget>/<name>/<name>.png``; return its text and the path."""
     import matplotlib

@@ -247,3 +247,36 @@ FIGURE_READINGS: dict[str, dict[str, float | str]] = {
     },
 }
 """approximate values the dissertation's text reads off its figures"""
+
+
+@dataclass(frozen=True)
+class CurveClaim:
+    """One comparison the dissertation's text draws from a learning-curve figure of section 4.4:
+    row ``better`` ends above row ``worse`` on ``env`` (or, with ``similar``, the two end alike)."""
+
+    figure: str
+    env: str
+    better: str
+    worse: str
+    quote: str
+    """the dissertation's words"""
+    similar: bool = False
+
+
+CURVE_CLAIMS: tuple[CurveClaim, ...] = (
+    *(CurveClaim("figure-4.4.2", "Swimmer-v5", s, "ppo", "all CNAPs outperformed the PPO Baseline (4.4.1 (i))")
+      for s in ("expand-all", "manual-gaussian", "learnt-gaussian", "reuse-policy", "learnt-sampling")),
+    *(CurveClaim("figure-4.4.2", "Swimmer-v5", s, "expand-all",
+                 "Manual-Gaussian and Reuse-Policy performed better than Expand-All (4.4.1 (i))")
+      for s in ("manual-gaussian", "reuse-policy")),
+    *(CurveClaim("figure-4.4.3", "HalfCheetah-v5", s, "ppo", "CNAPs outperform the PPO Baseline ... in all cases (4.4.1 (ii))")
+      for s in ("manual-gaussian", "learnt-gaussian", "reuse-policy", "learnt-sampling")),
+    *(CurveClaim("figure-4.4.4", "Humanoid-v5", s, "ppo", "the gain from CNAPs with sampling is also significant in Humanoid (4.4.1 (iii))")
+      for s in ("manual-gaussian", "reuse-policy")),
+    CurveClaim("figure-4.4.4", "HumanoidStandup-v5", "manual-gaussian", "ppo",
+               "Manual-Gaussian has a slight improvement over PPO Baseline (4.4.1 (iii))"),
+    CurveClaim("figure-4.4.4", "HumanoidStandup-v5", "reuse-policy", "ppo",
+               "Reuse-Policy does not display much benefit (4.4.1 (iii))", similar=True),
+)
+"""the claims of section 4.4.1, one per pair of curves compared (environments named as gymnasium's v5;
+the dissertation ran v2)"""
