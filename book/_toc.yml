@@ -10,6 +10,8 @@ parts:
       - file: notebooks/03_xlvin
       - file: notebooks/04_maze
       - file: notebooks/05_cnap_continuous
+      - file: notebooks/06_cnap_mujoco
+      - file: notebooks/07_interpretation
   - caption: Back matter
     chapters:
       - file: book/references

@@ -81,7 +81,9 @@ def draw(data: dict[str, pd.DataFrame]):
             by_step = mine.groupby("steps").mean_return.agg(["mean", "std", "count"]).fillna(0.0)
             n = int(mine.seed.nunique())
             ls = "--" if row.endswith("-untrained") or row in ("uniform", "sb3-ppo") else "-"
-            ax.plot(by_step.index, by_step["mean"], ls, color=colours[row], lw=1.4, label=f"{DISPLAY_NAMES.get(row, row)} ({n})")
+            marker = "o" if len(by_step) < 5 else None  # a curve of a point or two (the quick budget) stays visible
+            ax.plot(by_step.index, by_step["mean"], ls, marker=marker, color=colours[row], lw=1.4,
+                    label=f"{DISPLAY_NAMES.get(row, row)} ({n})")
             ax.fill_between(by_step.index, by_step["mean"] - by_step["std"], by_step["mean"] + by_step["std"],
                             color=colours[row], alpha=0.15, lw=0)
         ax.set(title=env, xlabel="environment steps", ylabel="mean return, last 100 training episodes")

@@ -23,9 +23,9 @@ environment already chose, e.g. ``MUJOCO_GL=osmesa``; it must be set before the 
 the figures through matplotlib's Agg canvas, never a window. With Mesa's software EGL a frame
 costs about 0.1 s whatever its size, so a 1000-step episode rendered at every step takes minutes;
 :func:`episode_frames` renders only the frames it shows. Everything is deterministic: the
-environment is reset with ``seed`` and torch's random generator (which the neighbour samplers of
-CNAP-R draw from) is seeded with it too, inside a forked RNG state, so two plays with one seed
-give the same actions and the same frames. Files are written atomically (:mod:`cnaplib.io`).
+environment is reset with ``seed``, and torch's random generator and CNAP-R's sampler generator
+(``agent.sample_generator``) are seeded with it too, both restored afterwards, so two plays with
+one seed give the same actions and the same frames. Files are written atomically (:mod:`cnaplib.io`).
 """
 
 from __future__ import annotations
@@ -42,6 +42,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen; gymnasium reads it when 
 
 DEFAULT_SIZE = (320, 240)
 """(width, height) of rendered frames"""
+TRACKING_CAMERAS = {
+    "Swimmer-v5": {"distance": 5.0, "elevation": -45.0},
+    "HalfCheetah-v5": {"distance": 4.0, "elevation": -15.0},
+    "Humanoid-v5": {"distance": 4.5, "elevation": -15.0},
+    "HumanoidStandup-v5": {"distance": 4.5, "elevation": -15.0},
+}
+"""per task, a free camera that :func:`play_episode` aims at the robot's torso before every frame:
+gymnasium's default cameras stay where the episode started (a HalfCheetah that runs 12 m leaves
+their picture), and MuJoCo's own tracking camera follows through a filter updated only when a
+frame is drawn, so it lags far behind when only a few frames are"""
 GIF_EVERY = 4
 """save_gif keeps every 4th frame"""
 GIF_MAX_SECONDS = 10.0
@@ -99,6 +109,14 @@ def _device(agent):
         return "cpu"
 
 
+def _aim_at_torso(env) -> None:
+    """Point the offscreen camera at body 1 (the torso of every MuJoCo robot here)."""
+    renderer = env.unwrapped.mujoco_renderer
+    if renderer.viewer is None:
+        env.render()  # makes the viewer, whose camera is then moved
+    renderer.viewer.cam.lookat[:] = env.unwrapped.data.xpos[1]
+
+
 def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = None, *, seed: int,
                  max_steps: int = 1000, render: bool = True, width: int = DEFAULT_SIZE[0],
                  height: int = DEFAULT_SIZE[1], render_steps: Iterable[int] | None = None,
@@ -110,7 +128,8 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
     The episode ends when the environment ends it or after ``max_steps`` steps. ``render``: a
     (height, width, 3) frame after the reset and after every step (``length + 1`` frames), or only
     after the numbers of steps in ``render_steps`` (those the episode reaches). ``make_kwargs``:
-    more keywords for ``gymnasium.make`` (e.g. ``camera_id``, or ``default_camera_config``).
+    more keywords for ``gymnasium.make`` (e.g. ``camera_id``, or ``default_camera_config``; default: the
+    task's :data:`TRACKING_CAMERAS` entry, a camera aimed at the robot's torso).
     """
     import gymnasium as gym
     import torch
@@ -128,8 +147,13 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
         for step in render_steps:
             wanted.add(_check_int("render_steps entry", step, 0))
     kwargs = {**(env_kwargs or {}), **(make_kwargs or {})}
+    follow = False
     if render:
         kwargs.update(render_mode="rgb_array", width=width, height=height)
+        camera = TRACKING_CAMERAS.get(env_id.removeprefix("cnaplib/Discretised"))
+        follow = camera is not None and "default_camera_config" not in kwargs
+        if follow:
+            kwargs["default_camera_config"] = camera
     env = gym.make(env_id, **kwargs)
     device, was_training = _device(agent), getattr(agent, "training", False)
     frames, frame_steps, rewards, actions = ([] if render else None), [], [], []
@@ -137,14 +161,21 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
 
     def snap(step: int) -> None:
         if render and (wanted is None or step in wanted):
+            if follow:
+                _aim_at_torso(env)
             frames.append(np.array(env.render(), dtype=np.uint8, copy=True))
             frame_steps.append(step)
 
+    # CNAP-R's samplers draw from the agent's own generator: seeded for the episode, restored after
+    sampler_rng = getattr(agent, "sample_generator", None)
+    sampler_state = None if sampler_rng is None else sampler_rng.get_state()
     try:
         if hasattr(agent, "eval"):
             agent.eval()
         with torch.random.fork_rng(devices=[]), torch_threads(1), torch.inference_mode():
             torch.manual_seed(seed)
+            if sampler_rng is not None:
+                sampler_rng.manual_seed(seed)
             obs, _ = env.reset(seed=seed)
             snap(0)
             for step in range(1, max_steps + 1):
@@ -159,6 +190,8 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
                     break
     finally:
         env.close()
+        if sampler_state is not None:
+            sampler_rng.set_state(sampler_state)
         if hasattr(agent, "train"):
             agent.train(was_training)
     actions = np.stack(actions).astype(np.int64).reshape(len(actions), -1)
@@ -286,7 +319,11 @@ def save_gif(frames: Sequence[np.ndarray], path, fps: float = 20, *, every: int 
              max_seconds: float = GIF_MAX_SECONDS) -> Path:
     """An animated GIF of ``frames`` at ``path`` (Pillow): every ``every``-th frame (the last one
     too), ``fps`` of them a second, at most ``max_seconds`` long (the frames beyond are dropped),
-    looping. Written atomically; returns the path."""
+    looping. Written atomically; returns the path.
+
+    Rendering costs far more than the GIF: for a whole episode, play it with
+    ``render_steps=range(0, max_steps + 1, 4)`` and save those frames with ``every=1``.
+    """
     from PIL import Image
 
     from .io import atomic_write_bytes
@@ -350,8 +387,9 @@ def offscreen_rendering_available(env_id: str = "cnaplib/DiscretisedSwimmer-v5")
     try:
         import gymnasium as gym
 
-        from . import envs  # noqa: F401  (registers cnaplib's ids)
+        from . import envs  # registers cnaplib's ids
 
+        envs.check_env_id(env_id)
         env = gym.make(env_id, render_mode="rgb_array", width=16, height=16)
         try:
             env.reset(seed=0)
