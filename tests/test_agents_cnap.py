@@ -65,6 +65,41 @@ def test_the_same_children_everywhere_give_xlvins_tree():
     torch.testing.assert_close(agent.plan(z), xlvin_view, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("sampler", ["manual-gaussian", "learnt-sampling"])
+@pytest.mark.parametrize("depth", [1, 2])
+def test_implicit_leaves_give_the_materialised_sampled_tree(depth, sampler):
+    """plan() keeps the leaves implicit; plan(return_tree=True) builds them: the same X and gradients."""
+    agent = cnap(sampler, depth=depth)
+    z = torch.randn(5, K)
+    state = agent.sample_generator.get_state()
+    fast = agent.plan(z)
+    agent.sample_generator.set_state(state)
+    slow = agent.plan(z, return_tree=True)[0]
+    torch.testing.assert_close(fast, slow, rtol=1e-5, atol=1e-6)
+    grads = []
+    for out in (fast, slow):
+        agent.zero_grad()
+        out.pow(2).sum().backward()
+        grads.append([p.grad.clone() for p in agent.transition.parameters()] + [agent.executor.edge_layer.weight.grad.clone()])
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_cnaps_one_hot_codes_are_encode_actions():
+    agent = cnap()
+    actions = torch.randint(N_BINS, (4, 2, 3, N_DIMS))
+    assert torch.equal(agent._encode(actions), encode_actions(actions, NVEC))
+
+
+def test_manual_gaussian_in_place_draw_is_the_generic_gaussian_draw():
+    from cnaplib.agents.samplers import ManualGaussianSampler, _GaussianSampler
+
+    s = ManualGaussianSampler(N_DIMS, N_BINS, 7)
+    z = torch.randn(3, 2, K)
+    fast = s(z, torch.Generator().manual_seed(1))
+    assert torch.equal(fast, _GaussianSampler.forward(s, z, torch.Generator().manual_seed(1)))
+
+
 @pytest.mark.parametrize("name", [s for s in SAMPLERS if s != "expand-all"])
 def test_samplers_draw_k_valid_actions_per_node_reproducibly(name):
     agent = cnap(name, k=6)

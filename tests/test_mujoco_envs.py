@@ -284,3 +284,16 @@ def test_bad_input_is_refused():
     with pytest.raises(ValueError, match=r"normaliser is for obs_shape \(3,\) and 2 envs: must be \(8,\)"):
         NormaliseVector(envs, norm)
     envs.close()
+
+
+def test_a_batch_of_one_updates_the_statistics_exactly_as_numpy_would():
+    """RunningMeanStd's fast path for one environment gives numpy's mean and var bit for bit."""
+    from cnaplib.envs.mujoco import RunningMeanStd
+
+    fast, plain = RunningMeanStd((5,)), RunningMeanStd((5,))
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        x = rng.normal(size=(1, 5)) * 3
+        fast.update(x)
+        plain._merge(x.mean(axis=0), x.var(axis=0), 1)
+    assert np.array_equal(fast.mean, plain.mean) and np.array_equal(fast.var, plain.var) and fast.count == plain.count

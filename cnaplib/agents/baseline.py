@@ -28,6 +28,10 @@ def _as_obs(obs, name: str = "obs") -> torch.Tensor:
         if not np.isfinite(obs).all():
             raise ValueError(_non_finite_message(name, torch.as_tensor(obs)))
         return torch.as_tensor(obs)
+    if isinstance(obs, torch.Tensor) and obs.dtype == torch.float32 and obs.device.type == "cpu" and not obs.requires_grad:
+        if not np.isfinite(obs.numpy()).all():  # the same check on the same memory, in numpy
+            raise ValueError(_non_finite_message(name, obs))
+        return obs
     x = torch.as_tensor(obs, dtype=torch.float32)
     if not bool(torch.isfinite(x).all()):
         raise ValueError(_non_finite_message(name, x))

@@ -18,10 +18,10 @@ import numpy as np
 import torch
 
 from ..checks import check_positive_int
-from .actions import action_nvec, encode_actions
+from .actions import action_nvec
 from .baseline import _seeded
 from .samplers import LEARNT, check_sampler, make_sampler
-from .tree import expand_sampled_tree
+from .tree import ImplicitLeaves, expand_sampled_tree
 from .xlvin import MAX_TREE_WIDTH, XLVIN
 
 N_NEIGHBOURS = 10
@@ -64,6 +64,8 @@ class CNAP(XLVIN):
                 self.sampler = make_sampler(sampler, embedding_dim=self.encoder_dim, n_dims=n_dims, n_bins=n_bins, k=k,
                                             policy=self.policy, train=train_sampler)
         self.train_sampler = bool(train_sampler) and sampler in LEARNT
+        self._offsets = torch.arange(n_dims) * n_bins  # where each dimension's one-hot block starts
+        self._n_codes = n_bins * n_dims
         self.sample_generator = torch.Generator().manual_seed(int(np.random.SeedSequence([seed, 3]).generate_state(1)[0]))
 
     @property
@@ -83,14 +85,25 @@ class CNAP(XLVIN):
         """
         if self.sampler is None or actions is not None:
             return super().plan(z, actions, return_tree=return_tree)
-        levels, features, drawn = expand_sampled_tree(z, self.transition, self.draw, self._encode, self.depth)
         if return_tree:
+            levels, features, drawn = expand_sampled_tree(z, self.transition, self.draw, self._encode, self.depth)
             out, h = self.executor.forward_sampled(levels, features, return_nodes=True)
             return out, levels, h, drawn
-        return self.executor.forward_sampled(levels, features)
+        # The leaves stay implicit (ImplicitLeaves: one matmul for their messages instead of building
+        # them, mapping them and sending); the draws come in the same order as in the full tree.
+        levels, features, _ = expand_sampled_tree(z, self.transition, self.draw, self._encode, self.depth - 1)
+        parents = levels[-1]
+        with torch.no_grad():
+            drawn = self.draw(parents)
+        features.append(self._encode(drawn))
+        leaves = ImplicitLeaves(parents, self.transition.hidden(parents[:, :, None, :], features[-1]), self.transition.out)
+        return self.executor.forward_sampled(levels, features, leaves=leaves)
 
     def _encode(self, actions: torch.Tensor) -> torch.Tensor:
-        return encode_actions(actions, self.nvec).to(actions.device)
+        """One-hot codes (..., D) -> (..., N * D) of drawn actions, which are in range by construction:
+        :func:`cnaplib.agents.encode_actions` without its checks (a third of the ops)."""
+        offsets = self._offsets.to(actions.device)
+        return torch.zeros((*actions.shape[:-1], self._n_codes), device=actions.device).scatter_(-1, actions + offsets, 1.0)
 
     def auxiliary_loss(self, obs, actions, next_obs) -> torch.Tensor:
         """TransE (as XLVIN's), plus a learnt sampler's loss on the actions taken at the root."""

@@ -137,6 +137,11 @@ class ManualGaussianSampler(_GaussianSampler):
 
     name = "manual-gaussian"
 
+    def forward(self, z, generator=None):
+        # _GaussianSampler.forward's arithmetic, in place and without the constant tensors
+        eps = torch.randn((*z.shape[:2], self.k, self.n_dims), generator=generator)
+        return eps.mul_(self.n_bins / 4).add_((self.n_bins - 1) / 2).round_().clamp_(0, self.n_bins - 1).long().to(z.device)
+
     def mean_std(self, z):
         shape = (*z.shape[:-1], self.n_dims)
         return (torch.full(shape, (self.n_bins - 1) / 2, device=z.device),

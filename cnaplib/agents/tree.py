@@ -165,24 +165,43 @@ class TreeExecutor(nn.Module):
         return (root, h) if return_nodes else root
 
     def forward_sampled(self, levels: list[torch.Tensor], level_features: list[torch.Tensor], *,
-                        return_nodes: bool = False):
+                        return_nodes: bool = False, leaves: ImplicitLeaves | None = None):
         """:meth:`forward` on a tree whose nodes have children of their own (CNAP's sampled trees).
 
         ``level_features[l]`` (B, P_l, K, F): the one-hot actions of the K children of each of the
         P_l nodes of level l; the levels are ``[(B, 1, k), (B, K, k), ..., (B, K^t, k)]`` as
         :func:`expand_sampled_tree` grows them. The edges' part of the messages now differs per
-        node, so it is computed per level. Where every node has the same children this equals
-        :meth:`forward` (tests check it).
+        node, so it is computed per level, in one matmul on the one-hot codes (:meth:`_edge_part`).
+        With ``leaves``, ``levels`` stop at the leaves' parents, as in :meth:`forward`. Where every
+        node has the same children this equals :meth:`forward` (tests check it).
         """
         w_recv, w_send, w_edge = self.processor.message.weight.split(self.processor.hidden_dim, dim=1)
+        edge_map = self._edge_map(w_edge)
         h = [self.input_layer(z) for z in levels]
+        if leaves is not None:
+            if return_nodes:
+                raise ValueError("return_nodes needs the materialised tree: pass no leaves")
+            sent = leaves.affine(w_send @ self.input_layer.weight, w_send @ self.input_layer.bias)  # (B, P, K, H)
+            edge_part = self._edge_part(level_features[-1], edge_map)
+            h[-1] = _level_update(self.processor, h[-1], sent, edge_part, w_recv, self.graphs)
         for level in reversed(range(len(levels) - 1)):
             parents, features = h[level], level_features[level]  # (B, P, H), (B, P, K, F)
             children = h[level + 1].unflatten(1, features.shape[1:3])  # (B, P, K, H)
-            edge_part = self.edge_embeddings(features) @ w_edge.T  # (B, P, K, H)
+            edge_part = self._edge_part(features, edge_map)  # (B, P, K, H)
             h[level] = _level_update(self.processor, parents, children @ w_send.T, edge_part, w_recv, self.graphs)
         root = self.output_layer(h[0][:, 0])
         return (root, h) if return_nodes else root
+
+    def _edge_map(self, w_edge: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The edge layer and the processor's edge weights as one affine map of the one-hot action:
+        ``edge_layer([a, gamma]) @ w_edge.T = a @ A + c`` with ``A`` (F, H) and ``c`` (H,)."""
+        weight, bias = self.edge_layer.weight, self.edge_layer.bias  # (H_e, F + 1), (H_e,)
+        return (w_edge @ weight[:, :-1]).T, w_edge @ (weight[:, -1] * self.gamma + bias)
+
+    @staticmethod
+    def _edge_part(features: torch.Tensor, edge_map: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        matrix, offset = edge_map
+        return features @ matrix + offset
 
 
 def expand_sampled_tree(z: torch.Tensor, transition: Transition, sample, encode, depth: int):

@@ -80,6 +80,8 @@ class DiscretiseActions(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.centres = self.values  # the name from before bins existed
         n_dims = self.values.shape[0]
         self.action_space = spaces.Discrete(self.n_bins) if n_dims == 1 else spaces.MultiDiscrete([self.n_bins] * n_dims)
+        # what action() needs on every step, computed once: row of each bin, the box's shape and dtype
+        self._lookup = (np.arange(n_dims), box.shape, box.dtype)
 
     def action(self, action):
         """Bins (a scalar, or one per dimension) -> the continuous action of each (``self.values``).
@@ -100,6 +102,5 @@ class DiscretiseActions(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                 f"action must be {self.values.shape[0]} bin(s) in [0, {self.n_bins}): integer bin "
                 f"indices (one per action dimension), got {action!r}"
             )
-        idx = a.astype(np.int64).reshape(-1)
-        box = self.env.action_space
-        return self.values[np.arange(len(idx)), idx].reshape(box.shape).astype(box.dtype)
+        rows, shape, dtype = self._lookup
+        return self.values[rows, a.astype(np.int64).reshape(-1)].reshape(shape).astype(dtype)

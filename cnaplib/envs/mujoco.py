@@ -122,7 +122,10 @@ class RunningMeanStd:
         batch = np.asarray(batch, dtype=np.float64)
         if batch.ndim != len(self.shape) + 1 or batch.shape[1:] != self.shape or batch.shape[0] == 0:
             raise ValueError(f"batch has shape {batch.shape}: must be (B, *{self.shape}) with B >= 1")
-        self._merge(batch.mean(axis=0), batch.var(axis=0), batch.shape[0])
+        if batch.shape[0] == 1:  # one environment: its mean is the row and its variance 0, exactly
+            self._merge(batch[0], np.zeros(self.shape), 1)  # what numpy's mean and var give, at a third of the cost
+        else:
+            self._merge(batch.mean(axis=0), batch.var(axis=0), batch.shape[0])
 
     def _merge(self, mean: np.ndarray, var: np.ndarray, count: int) -> None:
         total = self.count + count
