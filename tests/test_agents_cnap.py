@@ -85,6 +85,27 @@ def test_implicit_leaves_give_the_materialised_sampled_tree(depth, sampler):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
 
 
+def test_compiled_rollout_planning_equals_eager_and_follows_parameter_updates():
+    agent = cnap("learnt-sampling")
+    z = torch.randn(1, K)
+    state = agent.sample_generator.get_state()
+    with torch.no_grad():
+        eager = agent.plan(z)
+    agent.compile_planning()
+    agent.sample_generator.set_state(state)
+    with torch.no_grad():
+        torch.testing.assert_close(agent.plan(z), eager, rtol=1e-5, atol=1e-6)
+        agent.transition.out.weight.add_(0.1)  # the compiled planner reads the parameters as they are now
+        agent.sample_generator.set_state(state)
+        updated = agent._plan_leaves([z[:, None, :]], [], agent.draw(z[:, None, :]))  # eager
+        agent.sample_generator.set_state(state)
+        torch.testing.assert_close(agent.plan(z), updated, rtol=1e-5, atol=1e-6)
+        assert not torch.allclose(updated, eager)
+    with torch.no_grad():
+        assert agent.plan(torch.randn(3, K)).shape == (3, K)  # other batch sizes stay eager
+    assert agent.plan(z).requires_grad  # and so does anything that needs a gradient
+
+
 def test_cnaps_one_hot_codes_are_encode_actions():
     agent = cnap()
     actions = torch.randint(N_BINS, (4, 2, 3, N_DIMS))

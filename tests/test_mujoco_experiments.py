@@ -28,6 +28,9 @@ def test_declarations_have_the_issues_rows_seeds_and_budget():
     swimmer = {r.params["row"] for r in full["figure-4.4.2"]}
     assert {"expand-all", "uniform", "learnt-gaussian-untrained", "learnt-sampling-untrained"} <= swimmer
     assert {r.params["row"] for r in full["figure-4.4.4"]} == {"ppo", "sb3-ppo", "manual-gaussian", "reuse-policy"}
+    sampled = [r for runs in full.values() for r in runs if r.params.get("sampler") not in (None, "expand-all")]
+    assert sampled and all(r.params["compile_planning"] for r in sampled)
+    assert not any(r.params.get("compile_planning") for r in experiments.runs_of("figure-4.4.2", "quick"))
     untrained = [r for r in full["figure-4.4.2"] if r.params["row"].endswith("-untrained")]
     assert untrained and all(r.params["train_sampler"] is False for r in untrained)
 

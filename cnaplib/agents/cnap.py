@@ -64,6 +64,7 @@ class CNAP(XLVIN):
                 self.sampler = make_sampler(sampler, embedding_dim=self.encoder_dim, n_dims=n_dims, n_bins=n_bins, k=k,
                                             policy=self.policy, train=train_sampler)
         self.train_sampler = bool(train_sampler) and sampler in LEARNT
+        self._compiled_leaves = None  # see compile_planning
         self._offsets = torch.arange(n_dims) * n_bins  # where each dimension's one-hot block starts
         self._n_codes = n_bins * n_dims
         self.sample_generator = torch.Generator().manual_seed(int(np.random.SeedSequence([seed, 3]).generate_state(1)[0]))
@@ -92,12 +93,35 @@ class CNAP(XLVIN):
         # The leaves stay implicit (ImplicitLeaves: one matmul for their messages instead of building
         # them, mapping them and sending); the draws come in the same order as in the full tree.
         levels, features, _ = expand_sampled_tree(z, self.transition, self.draw, self._encode, self.depth - 1)
-        parents = levels[-1]
         with torch.no_grad():
-            drawn = self.draw(parents)
-        features.append(self._encode(drawn))
+            drawn = self.draw(levels[-1])
+        if self._compiled_leaves is not None and self.depth == 1 and len(z) == 1 and not torch.is_grad_enabled():
+            return self._compiled_leaves(z, drawn)
+        return self._plan_leaves(levels, features, drawn)
+
+    def _plan_leaves(self, levels: list[torch.Tensor], features: list[torch.Tensor], drawn: torch.Tensor) -> torch.Tensor:
+        """X given the tree down to the leaves' parents and the leaves' drawn actions."""
+        parents = levels[-1]
+        features = [*features, self._encode(drawn)]
         leaves = ImplicitLeaves(parents, self.transition.hidden(parents[:, :, None, :], features[-1]), self.transition.out)
         return self.executor.forward_sampled(levels, features, leaves=leaves)
+
+    def _plan_one_step(self, z: torch.Tensor, drawn: torch.Tensor) -> torch.Tensor:
+        return self._plan_leaves([z[:, None, :]], [], drawn)
+
+    def compile_planning(self) -> None:
+        """Compile the planner for single observations without gradient: a rollout's steps.
+
+        Sampled one-step trees (the MuJoCo experiments) compile everything after the draw (which
+        stays eager: it reads the agent's generator), for batches of one, where the cost is the
+        number of operations, not their size: 0.54 -> 0.35 ms per forward pass on HalfCheetah
+        here. The compiled planner computes the same function to float rounding (tested);
+        batches of other sizes (evaluations, PPO updates) stay eager, so no shape recompiles.
+        Deeper or full trees compile as XLVIN's do.
+        """
+        if self.sampler is None or self.depth != 1:
+            return super().compile_planning()
+        self._compiled_leaves = torch.compile(self._plan_one_step, dynamic=False)
 
     def _encode(self, actions: torch.Tensor) -> torch.Tensor:
         """One-hot codes (..., D) -> (..., N * D) of drawn actions, which are in range by construction:

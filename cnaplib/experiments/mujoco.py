@@ -14,7 +14,9 @@ normalised as rl-zoo does for MuJoCo) at the same step budget, as a reference ro
 Actions are discretised at N = 11 bins per dimension with the original code's ``linspace`` layout
 (:mod:`cnaplib.envs.mujoco`); our agents train with PPO as the original code ran it on MuJoCo
 (:meth:`cnaplib.ppo.PPOConfig.mujoco`): encoder, transition and executor 64 wide, K = 10
-children per node, one message-passing step. The ``full`` budget is 1,000,000 environment steps
+children per node, one message-passing step. At the full budget, CNAP-R's rollouts plan through
+the compiled planner (:meth:`cnaplib.agents.CNAP.compile_planning`; the quick budget stays eager,
+its runs are too short to earn the compile time). The ``full`` budget is 1,000,000 environment steps
 per run (the usual MuJoCo benchmark length; the original code's default is 10 million), 5 seeds.
 
 Each run records:
@@ -122,7 +124,8 @@ def _runs(name: str, budget: str) -> list[RunSpec]:
                     params["ppo"] = config
                 if agent == "cnap-r":
                     params.update(sampler=sampler, train_sampler=train_sampler, n_neighbours=K, depth=DEPTH,
-                                  executor=executor, executor_sha256=pretrained_info(executor)["sha256"])
+                                  executor=executor, executor_sha256=pretrained_info(executor)["sha256"],
+                                  compile_planning=budget == "full" and sampler != "expand-all")
                 runs.append(RunSpec(name, run_id(row, env, seed), params))
     return runs
 
@@ -220,6 +223,8 @@ def _execute_ours(p: dict) -> dict:
     from ..ppo import PPOConfig, train
 
     agent, env_id, env_kwargs = build_agent(p)
+    if p.get("compile_planning"):  # rollouts' single observations through the compiled planner
+        agent.compile_planning()
     config = PPOConfig(**p["ppo"])
     normaliser = Normaliser((agent.obs_dim,), config.n_envs, config.gamma)
     start = time.perf_counter()
