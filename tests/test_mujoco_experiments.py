@@ -142,3 +142,27 @@ def test_table_4_4_and_the_claims_read_the_runs(quick_swimmer):
     assert set(claims.verdict) == {"too few seeds"}  # one seed in the quick budget: no verdict
     curves = curve_data("figure-4.4.2", "quick", results)
     assert set(curves["summary"].row) == set(mujoco.ROWS["figure-4.4.2"])
+
+
+def test_claim_verdicts_on_made_up_seed_values(tmp_path):
+    """Each verdict of claim_verdicts, on result files whose final returns are chosen by hand."""
+    from cnaplib.experiments.store import result_path, write_result
+
+    rng = np.random.default_rng(0)
+    base = {"Humanoid-v5": 400.0, "HumanoidStandup-v5": 50_000.0}
+    shift = {("Humanoid-v5", "manual-gaussian"): 100.0, ("Humanoid-v5", "reuse-policy"): -100.0,  # reproduced, reversed
+             ("HumanoidStandup-v5", "manual-gaussian"): 0.0, ("HumanoidStandup-v5", "reuse-policy"): 0.0}  # not shown, consistent
+    for run in experiments.runs_of("figure-4.4.4", "full"):
+        p = run.params
+        if p["row"] == "sb3-ppo":
+            continue
+        final = base[p["env"]] + shift.get((p["env"], p["row"]), 0.0) + rng.normal(0, 5.0)
+        record = {"spec": run.to_dict(), "final": final, "best-during-training": final,
+                  "curve": {"steps": [2048], "mean_return": [final]}, "train": {"episode_returns": [final]}}
+        write_result(result_path("figure-4.4.4", "full", run.run_id, tmp_path), record)
+    claims = claim_verdicts("full", tmp_path).set_index(["env", "claim"])
+    verdict = {env: dict(zip(part.index.get_level_values("claim"), part.verdict)) for env, part in claims.groupby(level="env")}
+    assert verdict["Humanoid-v5"] == {"CNAP-R Manual-Gaussian > PPO Baseline": "reproduced", "CNAP-R Reuse-Policy > PPO Baseline": "reversed"}
+    assert verdict["HumanoidStandup-v5"] == {"CNAP-R Manual-Gaussian > PPO Baseline": "not shown", "CNAP-R Reuse-Policy ≈ PPO Baseline": "consistent"}
+    humanoid = claims.loc[("Humanoid-v5", "CNAP-R Manual-Gaussian > PPO Baseline")]
+    assert humanoid["n"] == "5 / 5" and humanoid["low"] > 0 and 80 < humanoid["difference"] < 120
