@@ -16,6 +16,9 @@ export MUJOCO_GL ?= egl
 # Quieter Jupyter: platformdirs paths (no deprecation notice), no debugger frozen-modules notice.
 export JUPYTER_PLATFORM_DIRS := 1
 export PYDEVD_DISABLE_FILE_VALIDATION := 1
+# The book and the tests run the notebooks where nobody can move a slider: widgets render static
+# (cnaplib.explorer); `make lab` leaves them live.
+book test: export CNAP_STATIC_WIDGETS := 1
 
 BOOK_ARGS := build . --config book/_config.yml --toc book/_toc.yml -W
 NOTEBOOKS := notebooks book
