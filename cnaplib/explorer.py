@@ -77,7 +77,7 @@ def draw(data: Exploration, step: int | None = None, fig=None):
     differ = np.flatnonzero(vi_greedy != ex_greedy)
     fig = fig or plt.figure(figsize=(13, 3.9))
     fig.clear()
-    axes = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 1.3]})
+    axes = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 1.3], "wspace": 0.45})
     low, high = min(data.vi[step].min(), data.executor[step].min()), max(data.vi[step].max(), data.executor[step].max())
     for ax, values, title in ((axes[0], data.vi[step], "value iteration"), (axes[1], data.executor[step], "executor")):
         nx.draw_networkx_edges(graph, pos, ax=ax, alpha=0.3)
