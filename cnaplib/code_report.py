@@ -58,7 +58,7 @@ def latest_verification(name: str, budget: str, results_dir: Path) -> dict | Non
     return {"at": entries[-1].get("at", "?"), "outcomes": list(latest.values())}
 
 
-def describe(summary: dict, verification: dict | None = None, experiment: str = "") -> str:
+def describe(summary: dict, verification: dict | None = None, experiment: str | tuple[str, ...] = "") -> str:
     """One line: 'code: all 60 results made by the current code' or what made which."""
     n = summary["n"]
     if n == 0:
@@ -85,5 +85,7 @@ def describe(summary: dict, verification: dict | None = None, experiment: str = 
         if keys_only:
             text += f" (of the {len(outcomes) - same} that differ, {keys_only} only in keys the earlier code did not record)"
     elif summary["current"] < n and experiment:
-        text += f"; `python -m cnaplib verify {experiment}` reruns a sample at the current code"
+        names = [experiment] if isinstance(experiment, str) else list(experiment)
+        commands = " and ".join(f"`python -m cnaplib verify {name}`" for name in names)
+        text += f"; {commands} {'reruns' if len(names) == 1 else 'rerun'} a sample at the current code"
     return text

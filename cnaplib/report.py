@@ -345,14 +345,12 @@ def provenance(df: pd.DataFrame) -> str:
             cells = [(r, c) for r, c in missing.itertuples(index=False)]
             outside = [cell for cell in cells if not set(spec.cell_runs(*cell, budget)) <= declared]
             if len(cells) > len(outside):
-                text += (
-                    f"; {len(cells) - len(outside)} cells have no result yet "
-                    f"(python -m cnaplib reproduce {' / '.join(spec.experiments)} --budget {budget})"
-                )
+                commands = "; ".join(f"python -m cnaplib reproduce {e} --budget {budget}" for e in spec.experiments)
+                text += f"; {len(cells) - len(outside)} cells have no result yet ({commands})"
             if outside:
                 text += f"; {len(outside)} cells are not part of the {budget} budget"
     if "code" in df.attrs:
-        text += "\n" + describe(df.attrs["code"], df.attrs.get("verification"), " / ".join(TABLES[name].experiments) if name in TABLES else "")
+        text += "\n" + describe(df.attrs["code"], df.attrs.get("verification"), TABLES[name].experiments if name in TABLES else "")
     if name in PAPER_TABLES:
         text += f"\ndissertation: std over {PAPER_TABLES[name].spread}"
     return text
