@@ -10,8 +10,9 @@ section 3.4.2.1 picks one bin per dimension. This module registers each as
 
 Which continuous action a bin stands for: the text describes interval centres (``bins="centres"``
 of :mod:`cnaplib.envs.discretise`), but the dissertation author's released code runs
-``numpy.linspace(low, high, N)``, and that is what produced the published curves; so these ids
-default to ``bins="linspace"`` (``MUJOCO_BIN_LAYOUT``). Its actions include the bounds themselves
+``numpy.linspace(low, high, N)``, the protocol as it ran (whether the published curves came from
+exactly that code cannot be checked); so these ids default to ``bins="linspace"``
+(``MUJOCO_BIN_LAYOUT``). Its actions include the bounds themselves
 (full torque: -1 and +1 for Swimmer, -0.4 and +0.4 for Humanoid), which centres never reach (their
 extremes are 1 - 1/N of the bounds), and, for odd N, exactly 0 (as the centres do).
 
