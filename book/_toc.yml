@@ -12,6 +12,7 @@ parts:
       - file: notebooks/05_cnap_continuous
       - file: notebooks/06_cnap_mujoco
       - file: notebooks/07_interpretation
+      - file: notebooks/08_what_reproduces
   - caption: Back matter
     chapters:
       - file: book/references

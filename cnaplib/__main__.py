@@ -2,7 +2,8 @@
 
   reproduce NAME       run the runs of an experiment that have no result yet, one JSON file each
   verify NAME          rerun a sample of stored runs at the current code and compare bit for bit
-  report NAME          print a table (or draw a figure) beside the dissertation's numbers
+  report NAME          print a table (or draw a figure) beside the dissertation's numbers;
+                       --intervals adds IQMs and bootstrap intervals; `report verdicts`: every claim judged
   train-executor NAME  retrain a shipped pretrained executor
 
 The parser is built from light modules only, so --help answers at once; torch and pandas are
@@ -25,6 +26,8 @@ WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 """cnaplib.weights.WEIGHTS_DIR, without importing torch for the help"""
 REPORTS = list(dict.fromkeys(name for outputs in OUTPUTS.values() for name in outputs))
 """every table and figure, in the experiments' order"""
+VERDICTS = "verdicts"
+"""`report verdicts`: one line per claim of the dissertation's chapter 4 (cnaplib.verdicts)"""
 
 
 def _train_executor(args) -> int:
@@ -188,6 +191,8 @@ def _check_results_dir(args) -> None:
 def _report(args) -> int:
     _check_environment_budget(args)
     _check_results_dir(args)
+    if args.name == VERDICTS:
+        return _report_verdicts(args)
     if args.name in OUTPUTS and args.name not in REPORTS:
         tables = OUTPUTS[args.name]
         print(f"{args.name} is an experiment; it feeds {', '.join(tables)}. Each in turn:\n")
@@ -199,10 +204,32 @@ def _report(args) -> int:
     return _report_one(args, args.name)
 
 
+def _report_verdicts(args) -> int:
+    from .verdicts import CSV_COLUMNS, format_verdicts, verdicts
+
+    if args.intervals:
+        args.parser.error("--intervals is for a table; 'report verdicts' shows every claim's interval already")
+    df = verdicts(args.budget, args.results_dir)
+    if args.csv:
+        df[CSV_COLUMNS].to_csv(sys.stdout, index=False, float_format="%.6g")
+    else:
+        print(format_verdicts(df))
+    return 0
+
+
 def _report_one(args, name: str) -> int:
     from .figures import FIGURES, figure_data, save_figure
-    from .report import format_table, table
+    from .report import format_intervals, format_table, intervals, table
 
+    if args.intervals and name in FIGURES:
+        args.parser.error(f"--intervals is for a table, and {name} is a figure")
+    if args.intervals:
+        df = intervals(name, args.budget, args.results_dir)
+        if args.csv:
+            df.to_csv(sys.stdout, index=False, float_format="%.6g")
+        else:
+            print(format_intervals(df))
+        return 0
     if name in FIGURES:
         if args.csv:
             for part, df in figure_data(name, args.budget, args.results_dir).items():
@@ -262,12 +289,16 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_verify, parser=p)
 
     p = sub.add_parser("report", help="print a table, or draw a figure: ours beside the dissertation's numbers")
-    p.add_argument("name", choices=[*REPORTS, *(n for n in EXPERIMENTS if n not in REPORTS)],
-                   help="a table or figure (a figure is also written as PNG files), or an experiment: all it feeds. "
-                        "One of: %(choices)s")
+    p.add_argument("name", choices=[*REPORTS, *(n for n in EXPERIMENTS if n not in REPORTS), VERDICTS],
+                   help="a table or figure (a figure is also written as PNG files), or an experiment: all it feeds; "
+                        "or verdicts: every claim of chapter 4 with its interval and verdict. One of: %(choices)s")
     p.add_argument("--budget", choices=BUDGETS, default=None, help="quick or full (default: full where all its results exist, else quick)")
     p.add_argument("--results-dir", default=str(RESULTS_DIR), help=results_help)
     p.add_argument("--csv", action="store_true", help="print the table as CSV (one line per cell); a figure's numbers as CSV")
+    p.add_argument("--intervals", action="store_true",
+                   help="a table's every cell with its IQM and 95%% stratified bootstrap intervals (of the IQM and the "
+                        "mean) over seeds or test graphs, beside mean ± std; with --csv the header is "
+                        "row,column,metric,ours_mean,ours_std,ours_iqm,iqm_ci_low,iqm_ci_high,mean_ci_low,mean_ci_high,n,paper_mean,budget")
     p.set_defaults(func=_report, parser=p)
 
     pretrained = sorted(path.stem for path in WEIGHTS_DIR.glob("*.json"))

@@ -84,6 +84,9 @@ class PPOConfig:
     normalise: bool = False
     """normalise observations and scale rewards by running statistics (``cnaplib.envs.Normaliser``,
     Stable-Baselines3's VecNormalize), as the original MuJoCo code did; frozen at evaluation"""
+    drop_last: bool = False
+    """drop an epoch's last minibatch when it is smaller than ``minibatch_size``, as the
+    dissertation's code did (``BatchSampler(..., drop_last=True)``)"""
 
     def __post_init__(self):
         def check(name, ok, allowed):
@@ -110,7 +113,7 @@ class PPOConfig:
                 "one of them, the other to None"
             )
 
-    EXTENSIONS = ("clip_value_loss", "bootstrap_truncated", "normalise")
+    EXTENSIONS = ("clip_value_loss", "bootstrap_truncated", "normalise", "drop_last")
     """fields added for the MuJoCo protocol: :meth:`params` records them only where they differ
     from their defaults, so the runs declared before them keep their spec"""
 
@@ -399,7 +402,8 @@ def ppo_update(agent, optimizer, batch, config: PPOConfig, *, generator=None) ->
     n, totals, aux_total, count = len(advantages), 0.0, 0.0, 0
     for _ in range(config.ppo_epochs):
         order = torch.randperm(n, generator=generator).to(advantages.device)
-        for start in range(0, n, config.minibatch_size):
+        stop = n - n % config.minibatch_size if config.drop_last else n  # drop_last: full minibatches only
+        for start in range(0, stop, config.minibatch_size):
             i = order[start : start + config.minibatch_size]
             dist, values = agent.policy_and_value(batch["obs"][i])
             loss, parts = _loss_and_parts(
@@ -418,6 +422,8 @@ def ppo_update(agent, optimizer, batch, config: PPOConfig, *, generator=None) ->
             optimizer.step()
             totals = totals + parts
             count += 1
+    if count == 0:  # drop_last with fewer transitions than one minibatch: no gradient step
+        return dict.fromkeys(LOSS_PARTS, math.nan)
     means = dict(zip(LOSS_PARTS, (totals / count).tolist()))
     if auxiliary_loss is not None and torch.is_tensor(aux_total):
         means["auxiliary"] = float(aux_total) / count

@@ -108,7 +108,7 @@ TABLES: dict[str, TableSpec] = {name: _table_4_1(name) for name in ("table-4.1.1
 TABLES["table-4.2.1"] = TableSpec(
     "table-4.2.1",
     "table-4.2.1",
-    PAPER_TABLES["table-4.2.1"].rows,
+    (*PAPER_TABLES["table-4.2.1"].rows, "ppo-separate", "xlvin-r-separate", "xlvin-b-separate"),  # ours: no paper numbers
     (*PAPER_TABLES["table-4.2.1"].columns, "CartPole-v1-500"),
     ("best-during-training", "final"),
     _seed_runs,
@@ -118,7 +118,7 @@ TABLES["table-4.2.1"] = TableSpec(
 TABLES["ppo-reference"] = TableSpec(
     "ppo-reference",
     "ppo-reference",
-    ("cnaplib", "stable-baselines3"),
+    ("cnaplib", "stable-baselines3", "stable-baselines3-defaults", "ppo-separate"),
     (*TABLES["table-4.2.1"].columns, "MountainCarContinuous-v0 (10 bins)"),
     ("final",),
     _seed_runs,
@@ -146,9 +146,12 @@ def _cnap_runs(row: str, column: str, budget: str) -> list[str]:
     return [run_id(row, setting["bins"], setting["depth"], seed) for seed in SEEDS[budget]]
 
 
+_SEPARATE_ROWS = {"table-4.3.1": ("ppo-separate", "cnap-r-separate"), "table-4.3.2": ("ppo-separate",)}
+"""Tables 4.3.x's rows beyond the dissertation's (no paper numbers): where their runs exist"""
+
 for _name in ("table-4.3.1", "table-4.3.2", "table-4.3.3"):
     TABLES[_name] = TableSpec(
-        _name, "table-4.3", PAPER_TABLES[_name].rows, PAPER_TABLES[_name].columns,
+        _name, "table-4.3", (*PAPER_TABLES[_name].rows, *_SEPARATE_ROWS.get(_name, ())), PAPER_TABLES[_name].columns,
         ("best-during-training", "final"), _cnap_runs, _per_seed, items="seeds", decimals=2,
     )
 
@@ -173,6 +176,64 @@ def _table_4_4() -> TableSpec:
 
 TABLES["table-4.4"] = _table_4_4()
 """every report table, by name"""
+
+
+def _ablation_runs(row: str, column: str, budget: str) -> list[str]:
+    """The executor ablation: the cell (agent, environment) is one run per seed of the budget."""
+    from .experiments.executor_ablation import SEEDS, run_id
+
+    return [run_id(row, column, seed) for seed in SEEDS[budget]]
+
+
+def _executor_ablation() -> TableSpec:
+    from .experiments.executor_ablation import AGENT_NAMES, COLUMNS
+
+    return TableSpec("executor-ablation", "executor-ablation", AGENT_NAMES, tuple(COLUMNS), ("final", "best-during-training"),
+                     _ablation_runs, _per_seed, items="seeds", decimals=1)
+
+
+TABLES["executor-ablation"] = _executor_ablation()
+
+
+def _as_coded_4_2_1_runs(row: str, column: str, budget: str) -> list[str]:
+    """table-4.2.1-as-coded: the cell (agent, environment) is one run per seed of the budget."""
+    from .experiments.as_coded import SEEDS
+    from .experiments.table_4_2_1 import seed_run_id
+
+    return [seed_run_id(row, column, seed) for seed in SEEDS[budget]]
+
+
+def _as_coded_4_3_1_runs(row: str, column: str, budget: str) -> list[str]:
+    """table-4.3.1-as-coded: the cell (agent, '10 bins') is one run per seed of the budget."""
+    from .experiments.as_coded import SEEDS, run_id_4_3_1
+
+    return [run_id_4_3_1(row, seed) for seed in SEEDS[budget]]
+
+
+def _as_coded_ablation_runs(row: str, column: str, budget: str) -> list[str]:
+    """as-coded-ablation: the cell (variant, agent) is one run per seed, where the variant applies to the agent."""
+    from .experiments.as_coded import SEEDS, VARIANTS, ablation_run_id
+
+    if column not in VARIANTS[row][2]:
+        return [f"{column}-{row}-not-applicable"]
+    return [ablation_run_id(row, column, seed) for seed in SEEDS[budget]]
+
+
+def _as_coded_tables() -> dict[str, TableSpec]:
+    from .experiments.as_coded import ABLATION_AGENTS, COLUMN_4_3_1, COLUMNS_4_2_1, ROWS_4_2_1, ROWS_4_3_1, VARIANTS
+
+    metrics = ("best-during-training", "final")
+    return {
+        "table-4.2.1-as-coded": TableSpec("table-4.2.1-as-coded", "table-4.2.1-as-coded", ROWS_4_2_1, tuple(COLUMNS_4_2_1),
+                                          metrics, _as_coded_4_2_1_runs, _per_seed, items="seeds"),
+        "table-4.3.1-as-coded": TableSpec("table-4.3.1-as-coded", "table-4.3.1-as-coded", ROWS_4_3_1, (COLUMN_4_3_1,),
+                                          metrics, _as_coded_4_3_1_runs, _per_seed, items="seeds", decimals=2),
+        "as-coded-ablation": TableSpec("as-coded-ablation", "as-coded-ablation", tuple(VARIANTS), ABLATION_AGENTS,
+                                       metrics, _as_coded_ablation_runs, _per_seed, items="seeds"),
+    }
+
+
+TABLES.update(_as_coded_tables())
 
 
 def get_table(name: str) -> TableSpec:
@@ -241,6 +302,72 @@ def table(name: str, budget: str | None = None, results_dir: str | Path = RESULT
         verification=_verification(spec, budget, Path(results_dir)),
     )
     return df
+
+
+INTERVAL_COLUMNS = ["row", "column", "metric", "ours_mean", "ours_std", "ours_iqm", "iqm_ci_low", "iqm_ci_high",
+                    "mean_ci_low", "mean_ci_high", "n", "paper_mean", "budget"]
+"""the columns of :func:`intervals` (``report NAME --intervals --csv`` prints them as its header)"""
+
+
+def cell_values(name: str, budget: str, results_dir: str | Path = RESULTS_DIR) -> dict[tuple[str, str, str], np.ndarray]:
+    """The per-item values of every cell of table ``name`` that has all its runs, by (row, column, metric)."""
+    spec = get_table(name)
+    results = _load(spec, check_budget(budget), results_dir)
+    out = {}
+    for row in spec.rows:
+        for column in spec.columns:
+            run_ids = spec.cell_runs(row, column, budget)
+            if all(r in results for r in run_ids):
+                for metric in spec.metrics:
+                    out[(row, column, metric)] = np.asarray(spec.values([results[r] for r in run_ids], metric), dtype=float)
+    return out
+
+
+def intervals(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR, reps: int | None = None) -> pd.DataFrame:
+    """Table ``name`` with, per cell, the IQM and the 95% stratified bootstrap intervals of the IQM
+    and of the mean over the cell's items (seeds, or test graphs for Tables 4.1.x): :mod:`cnaplib.stats`.
+
+    Columns :data:`INTERVAL_COLUMNS`; a cell with no result, or with a NaN value, has NaN estimates;
+    a cell of one item has its IQM and NaN intervals.
+    """
+    from . import stats
+
+    df = table(name, budget, results_dir)
+    budget = df["budget"].iloc[0] if len(df) else (budget or "quick")
+    values = cell_values(name, budget, results_dir)
+    reps = stats.REPS if reps is None else reps
+    extra = []
+    for line in df.itertuples(index=False):
+        x = values.get((line.row, line.column, line.metric))
+        if x is None or len(x) == 0 or not np.isfinite(x).all():
+            extra.append([math.nan] * 5)
+            continue
+        extra.append([stats.iqm(x), *stats.bootstrap_ci(x, "iqm", reps=reps), *stats.bootstrap_ci(x, "mean", reps=reps)])
+    df[["ours_iqm", "iqm_ci_low", "iqm_ci_high", "mean_ci_low", "mean_ci_high"]] = pd.DataFrame(extra, index=df.index)
+    out = df[INTERVAL_COLUMNS].copy()
+    out.attrs.update(df.attrs, reps=reps)
+    return out
+
+
+def format_intervals(df: pd.DataFrame) -> str:
+    """A text rendering of :func:`intervals`: one line per cell, ours (mean ± std, IQM [95% CI]) beside the paper's mean."""
+    name = df.attrs.get("table", "")
+    d = TABLES[name].decimals if name in TABLES and TABLES[name].decimals is not None else None
+    lines = []
+    for line in df.itertuples(index=False):
+        k = _DECIMALS.get(line.metric, 2) if d is None else d
+        ours = _pm(line.ours_mean, line.ours_std, k, n=int(line.n))
+        iqm = "—" if math.isnan(line.ours_iqm) else f"{line.ours_iqm:.{k}f}"
+        if not math.isnan(line.iqm_ci_low):
+            iqm += f" [{line.iqm_ci_low:.{k}f}, {line.iqm_ci_high:.{k}f}]"
+        mean_ci = "—" if math.isnan(line.mean_ci_low) else f"[{line.mean_ci_low:.{k}f}, {line.mean_ci_high:.{k}f}]"
+        paper = "" if math.isnan(line.paper_mean) else f"{line.paper_mean:g}"
+        lines.append([DISPLAY_NAMES.get(line.row, line.row), line.column, METRIC_LABELS.get(line.metric, line.metric),
+                      ours, mean_ci, iqm, int(line.n), paper])
+    text = pd.DataFrame(lines, columns=["row", "column", "metric", "ours mean ± std", "mean 95% CI", "IQM [95% CI]", "n",
+                                        "dissertation"]).to_string(index=False)
+    return "\n".join([_title(name), "intervals: 95% stratified bootstrap over the items (rliable, percentile, "
+                      f"{df.attrs.get('reps', 'default')} resamples)", text, provenance(df)])
 
 
 # --------------------------------------------------------------------------------------------
@@ -356,4 +483,5 @@ def provenance(df: pd.DataFrame) -> str:
     return text
 
 
-__all__ = ["COLUMNS", "TABLES", "TableSpec", "available_budget", "format_table", "get_table", "provenance", "show", "side_by_side", "table"]
+__all__ = ["COLUMNS", "INTERVAL_COLUMNS", "TABLES", "TableSpec", "available_budget", "cell_values", "format_intervals",
+           "format_table", "get_table", "intervals", "provenance", "show", "side_by_side", "table"]

@@ -27,11 +27,17 @@ def test_make_agent_gives_the_interface(name, n_actions):
     assert agent.on_rollout(obs, actions, next_obs) is None
     assert all(torch.equal(v, weights[k]) for k, v in agent.state_dict().items())  # on_rollout trains nothing
     aux = agent.auxiliary_loss(obs, actions, obs)
-    if name == "ppo":
+    if name == "ppo-separate":  # SB3's MlpPolicy (cnaplib.agents.separate): no encoder, no TransE
+        assert aux is None and not hasattr(agent, "replay")
+        assert set(dict(agent.named_children())) == {"actor", "policy", "critic"}
+    elif name in ("ppo", "ppo-wide"):  # the baseline, and its parameter-matched twin (cnaplib.agents.ablations)
         assert isinstance(agent, PPOBaseline) and not isinstance(agent, XLVIN) and aux is None
-        assert set(dict(agent.named_children())) == {"encoder", "policy", "value"}
+        assert {"encoder", "policy", "value"} <= set(dict(agent.named_children()))
         assert isinstance(agent.encoder, Encoder)
         assert not hasattr(agent, "replay")  # no TransE, so no negatives to keep
+    elif name == "ppo-transe":  # the baseline with XLVIN's TransE loss and no tree
+        assert isinstance(agent, PPOBaseline) and not isinstance(agent, XLVIN) and not hasattr(agent, "executor")
+        assert aux.shape == () and aux.requires_grad and len(agent.replay) == 7
     else:
         assert isinstance(agent, XLVIN) and agent.executor_name == AGENTS[name]
         assert aux.shape == () and aux.requires_grad and len(agent.replay) == 7

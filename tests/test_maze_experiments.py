@@ -91,3 +91,89 @@ def test_reproduce_and_report_the_figure(tmp_path, monkeypatch, capsys):
     assert "no results yet" in text and paths == []
     with pytest.raises(ValueError, match="figure must be one of"):
         figures.figure_data("figure-9.9")
+
+
+# --------------------------------------------------------------------------------------------
+# The diagnostics of the R-squared argument (issue 13): V^pi of the agent's own policy, [z, X], v(s)
+# --------------------------------------------------------------------------------------------
+
+
+class _FixedPolicy(torch.nn.Module):
+    """A stand-in agent whose greedy move at each observation is ``choose(maze, cell)``."""
+
+    def __init__(self, mazes, choose):
+        super().__init__()
+        self.moves = {(m.goal, m.walls.tobytes(), c): choose(m, c) for m in mazes for c in map(tuple, np.argwhere(~m.walls))}
+
+    def policy_and_value(self, obs):
+        keys = []
+        for o in obs.numpy():
+            goal = tuple(int(i) for i in np.argwhere(o[1] > 0)[0])
+            cell = tuple(int(i) for i in np.argwhere(o[2] > 0)[0])
+            keys.append(self.moves[(goal, o[0].astype(bool).tobytes(), cell)])
+        logits = torch.full((len(keys), 8), -10.0)
+        logits[torch.arange(len(keys)), torch.tensor(keys)] = 10.0
+        return torch.distributions.Categorical(logits=logits), torch.zeros(len(keys))
+
+
+def _walk_straight(maze, cell, action, gamma):
+    """The discounted return of always moving ``action`` from ``cell``, by the maze's rules."""
+    from cnaplib.envs import MOVES
+
+    total, discount, (r, c) = 0.0, 1.0, cell
+    while True:
+        r, c = r + MOVES[action][0], c + MOVES[action][1]
+        if not (0 <= r < maze.shape[0] and 0 <= c < maze.shape[1]) or maze.walls[r, c]:
+            return total - discount  # a bump: -1, the episode ends
+        if (r, c) == maze.goal:
+            return total + discount  # the goal: +1
+        total, discount = total - 0.01 * discount, discount * gamma
+
+
+def test_greedy_policy_values_against_walking_the_maze():
+    from cnaplib.envs import MOVES, generate_levels
+
+    mazes = [m for ms in generate_levels(3, (2, 5), seed=7).values() for m in ms]
+    for action in (0, 3):
+        agent = _FixedPolicy(mazes, lambda m, c, a=action: a)
+        expected = [_walk_straight(m, cell, action, 0.99) for m in mazes for cell in map(tuple, np.argwhere(m.goal_distances > 0))]
+        np.testing.assert_allclose(me.greedy_policy_values(agent, mazes), expected, atol=1e-9)
+
+    def shortest(m, cell):  # a move one step closer to the goal, where there is one
+        d = m.goal_distances
+        for a, (dr, dc) in enumerate(MOVES):
+            r, c = cell[0] + dr, cell[1] + dc
+            if 0 <= r < m.shape[0] and 0 <= c < m.shape[1] and d[r, c] == d[cell] - 1 and d[cell] > 0:
+                return a
+        return 0
+
+    v_pi = me.greedy_policy_values(_FixedPolicy(mazes, shortest), mazes)
+    np.testing.assert_allclose(v_pi, me.maze_cells(mazes)["v"], atol=1e-6)  # an optimal policy has V^pi = V*
+
+
+def test_diagnostics_of_a_run_and_of_results_made_before_them(tmp_path, monkeypatch):
+    import json
+
+    monkeypatch.setitem(me.BUDGET_CONFIGS, "quick", TINY)
+    experiments.reproduce("figure-4.2.2", "quick", tmp_path, progress=False)
+    df = me.diagnostics("quick", tmp_path)
+    assert df.attrs["measured"]
+    held = df[df.cells == "held-out mazes"]
+    assert len(held) == 3 * 2 * 5  # models x targets x (four fits + the raw value head)
+    fitted = df[df.cells == "fitting mazes"]
+    # In sample, [z, X] explains at least what z or X alone does (least squares on a superset of features).
+    for (model, target), group in fitted.groupby(["trained_up_to", "target"]):
+        r2 = group.set_index("features").r2
+        assert r2["joint"] >= max(r2["encoder"], r2["executor"]) - 1e-9
+    result = experiments.load_results("figure-4.2.2", "quick", tmp_path)["xlvin-r-seed0"]
+    assert all(m["r2"]["v_pi_gap"] >= -1e-9 for m in result["models"])  # V* bounds every policy's value
+    # A result file from before the diagnostics: it still loads, the figure still reports, the diagnostics read NaN.
+    path = tmp_path / "quick" / "figure-4.2.2" / "xlvin-r-seed0.json"
+    stored = json.loads(path.read_text())
+    for model in stored["models"]:
+        model["r2"] = {k: v for k, v in model["r2"].items() if k in ("encoder", "executor", "encoder_in_sample", "executor_in_sample", "n_fit_cells", "n_score_cells")}
+    path.write_text(json.dumps(stored))
+    assert len(figures.figure_data("figure-4.2.2", "quick", tmp_path)["r2"]) == 3 * 2 * 2
+    old = me.diagnostics("quick", tmp_path)
+    assert not old.attrs["measured"] and old[old.target == "v_pi"].r2.isna().all()
+    assert old[(old.target == "v_star") & old.features.isin(["encoder", "executor"])].r2.notna().all()

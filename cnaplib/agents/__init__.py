@@ -30,17 +30,23 @@ from .transition import ReplayBuffer, Transition, transe_loss
 from .samplers import LEARNT, SAMPLERS, NeighbourSampler, make_sampler
 from .tree import GRAPHS, ImplicitLeaves, TreeExecutor, expand_sampled_tree, expand_tree, tree_message, tree_message_sent
 from .xlvin import MAX_TREE_WIDTH, TREE_CHUNK_LEAVES, XLVIN
+from .separate import Critic, SeparatePPO, SeparateXLVIN
+from .ablations import ABLATIONS, PPOTransE, PPOWide, XLVINRandomProcessor, make_ablation
 
 __all__ = [
-    "AGENTS", "CNAP", "ConvEncoder", "EMBEDDING_DIM", "Encoder", "GRAPHS", "HIDDEN_DIM", "ImplicitLeaves",
+    "AGENTS", "CNAP", "Critic", "SeparatePPO", "SeparateXLVIN", "ConvEncoder", "EMBEDDING_DIM", "Encoder", "GRAPHS", "HIDDEN_DIM", "ImplicitLeaves",
     "LEARNT", "LatentTree", "MAX_TREE_WIDTH", "N_NEIGHBOURS", "NeighbourSampler", "PPOBaseline", "SAMPLERS", "ReplayBuffer", "TREE_CHUNK_LEAVES",
     "Transition", "TreeExecutor", "XLVIN", "action_nvec", "all_actions", "check_nvec",
     "encode_actions", "expand_sampled_tree", "expand_tree", "latent_tree", "layer_init", "make_agent", "make_sampler", "transe_loss",
     "tree_message", "tree_message_sent",
+    "ABLATIONS", "PPOTransE", "PPOWide", "XLVINRandomProcessor", "make_ablation",
 ]
 
 AGENTS = {"ppo": None, "xlvin-r": "erdos-renyi-20x8", "xlvin-b": "binary-tree", "cnap-r": "erdos-renyi-mujoco"}
 """agent name -> the pretrained executor it plans with (sections 4.2 and 4.4)"""
+AGENTS.update({"ppo-separate": None, "xlvin-r-separate": "erdos-renyi-20x8", "xlvin-b-separate": "binary-tree"})
+# "-separate": the value from its own critic MLP on the observation, as SB3/CleanRL (agents/separate.py)
+AGENTS.update(ABLATIONS)  # the executor ablation's controls (cnaplib.agents.ablations)
 
 
 def make_agent(name: str, obs_dim: int, n_actions: int | Sequence[int], *, depth: int = 1, seed: int = 0,
@@ -63,6 +69,12 @@ def make_agent(name: str, obs_dim: int, n_actions: int | Sequence[int], *, depth
     device = current_device() if device is None else resolve_device(device, "device")
     if name == "ppo":
         agent = PPOBaseline(obs_dim, n_actions, seed=seed, **kwargs)
+    elif name in ABLATIONS:
+        agent = make_ablation(name, obs_dim, n_actions, depth=depth, seed=seed, **kwargs)
+    elif name == "ppo-separate":
+        agent = SeparatePPO(obs_dim, n_actions, seed=seed, **kwargs)
+    elif name.endswith("-separate"):
+        agent = SeparateXLVIN(obs_dim, n_actions, AGENTS[name], depth, seed=seed, **kwargs)
     elif name == "cnap-r":
         agent = CNAP(obs_dim, n_actions, AGENTS[name], depth, seed=seed, **kwargs)
     else:

@@ -17,7 +17,8 @@ The modules, in the order data flows through them:
 * :mod:`~cnaplib.experiments.runner` (which executes runs through
   :mod:`~cnaplib.experiments.backends`: serial, local workers, Ray) and :mod:`~cnaplib.experiments.verify`;
 * one module per experiment: ``table_4_1``, ``table_4_2_1``, ``ppo_reference``, ``table_4_3``,
-  ``figure_4_2_2``.
+  ``figure_4_2_2``; ``as_coded`` declares three (``table-4.2.1-as-coded``, ``table-4.3.1-as-coded``,
+  ``as-coded-ablation``), the protocol of the dissertation's released code.
 
 Importing this package loads none of the experiment modules (nor torch): the registry imports
 each on first use.

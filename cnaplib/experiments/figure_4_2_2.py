@@ -11,6 +11,10 @@ copy of the agent is kept after each level. For each copy we measure
   mazes and scored on the cells of held-out mazes (the dissertation's reading: Encoder about 0.85,
   Executor about 1.0);
 * (b) its success rate on held-out mazes of every level (generalisation, section 4.2.3).
+* (c) diagnostics the R-squared argument needs (:func:`r2_diagnostics`): the same fit on [z, X]
+  jointly and on the value head's own output, and each against ``V^pi`` of the agent's own greedy
+  policy as well as against V*. Results made before (c) existed lack its keys;
+  :func:`diagnostics` shows them as not measured.
 
 The untrained agent is measured too, as level 0: what the random features already explain.
 
@@ -248,6 +252,115 @@ def r2_scores(agent, fit_cells: dict[str, np.ndarray], score_cells: dict[str, np
     return out
 
 
+def greedy_policy_values(agent, mazes: list[Maze], gamma: float = 0.99) -> np.ndarray:
+    """``V^pi`` of the agent's own greedy policy at the cells of :func:`maze_cells`, in its order.
+
+    The policy is read at every road cell of every maze (one batched forward pass), and its exact
+    value on the maze's MDP (:func:`cnaplib.envs.maze_mdp`, which leaves the revisit rule out) is
+    :func:`cnaplib.mdp.policy_values`; the absorbing terminal state takes action 0 (any is the same).
+    """
+    from ..envs import maze_mdp
+    from ..mdp import policy_values
+
+    mdps = [maze_mdp(maze, gamma) for maze in mazes]
+    obs = np.stack([maze.to_observation(tuple(c)) for maze, mm in zip(mazes, mdps) for c in mm.cells])
+    with torch.no_grad():
+        actions = agent.policy_and_value(torch.as_tensor(obs))[0].mode.cpu().numpy()
+    values, start = [], 0
+    for maze, mm in zip(mazes, mdps):
+        policy = np.append(actions[start : start + len(mm.cells)], 0)
+        start += len(mm.cells)
+        grid = mm.to_grid(policy_values(mm.mdp, policy))
+        values.extend(grid[cell] for cell in map(tuple, np.argwhere(maze.goal_distances > 0)))
+    return np.asarray(values)
+
+
+def _r2(features_fit, target_fit, features_score, target_score) -> float | None:
+    """:func:`linear_r2`, or None where the scored target is constant (R-squared undefined)."""
+    if np.ptp(target_score) == 0:
+        return None
+    return linear_r2(features_fit, target_fit, features_score, target_score)
+
+
+def _raw_r2(prediction, target) -> float | None:
+    """R-squared of ``prediction`` as it stands (no fit): 1 - SSE / SST; None for a constant target."""
+    total = np.sum((target - target.mean()) ** 2)
+    return None if total == 0 else float(1 - np.sum((target - prediction) ** 2) / total)
+
+
+DIAGNOSTIC_FEATURES = ("encoder", "executor", "joint", "value_head")
+"""what the diagnostics fit: z, X, [z, X] jointly, and the value head's own output v(s)"""
+TARGETS = {"v_star": "V*", "v_pi": "V^pi of its greedy policy"}
+"""what they are fitted to"""
+
+
+@torch.no_grad()
+def r2_diagnostics(agent, fit_mazes: list[Maze], score_mazes: list[Maze], fit_cells: dict[str, np.ndarray],
+                   score_cells: dict[str, np.ndarray]) -> dict[str, float | None]:
+    """The R-squared the argument of section 4.2.2 needs beyond :func:`r2_scores` (issue 13).
+
+    For each target, V* and ``V^pi`` of the agent's own greedy policy (:func:`greedy_policy_values`),
+    the held-out and in-sample R-squared of an affine fit on z, X, [z, X] jointly and the value
+    head's output (keys ``<features>_<target>`` and ``..._in_sample``), and the value head's
+    output scored as it stands, with no fit (``value_head_raw_<target>``). ``fit_cells`` and
+    ``score_cells`` come from :func:`maze_cells` of ``fit_mazes`` and ``score_mazes``. Also the
+    mean of ``V* - V^pi`` over the scored cells (``v_pi_gap``): how far the policy is from optimal.
+    """
+    out = {}
+    data = {}
+    for split, mazes, cells in (("fit", fit_mazes, fit_cells), ("score", score_mazes, score_cells)):
+        e = embed_cells(agent, cells)
+        value = agent.value(agent.features(torch.as_tensor(e["z"]))).squeeze(-1).numpy()
+        data[split] = {
+            "features": {"encoder": e["z"], "executor": e["X"], "joint": np.hstack([e["z"], e["X"]]), "value_head": value[:, None]},
+            "v_star": e["v"],
+            "v_pi": greedy_policy_values(agent, mazes),
+        }
+    fit, score = data["fit"], data["score"]
+    for target in TARGETS:
+        for name in DIAGNOSTIC_FEATURES:
+            out[f"{name}_{target}"] = _r2(fit["features"][name], fit[target], score["features"][name], score[target])
+            out[f"{name}_{target}_in_sample"] = _r2(fit["features"][name], fit[target], fit["features"][name], fit[target])
+        out[f"value_head_raw_{target}"] = _raw_r2(score["features"]["value_head"][:, 0], score[target])
+    out["v_pi_gap"] = float(np.mean(score["v_star"] - score["v_pi"]))
+    return out
+
+
+def diagnostics(budget: str | None = None, results_dir=None):
+    """The diagnostics of :func:`r2_diagnostics` from the stored runs of the figure's agent: one line
+    per (seed, model, target, features, cells) with its R-squared, NaN where a run did not measure
+    it (results made before the diagnostics existed)."""
+    import pandas as pd
+
+    from ..figures import available_budget
+    from .store import RESULTS_DIR, load_results
+
+    results_dir = RESULTS_DIR if results_dir is None else results_dir
+    budget = available_budget("figure-4.2.2", results_dir) if budget is None else budget
+    results = {k: r for k, r in load_results("figure-4.2.2", budget, results_dir).items()
+               if r["spec"]["params"].get("encoder", "conv") == "conv"}
+    lines = []
+    for result in results.values():
+        for model in result["models"]:
+            r2 = model["r2"]
+            for target in TARGETS:
+                for name in (*DIAGNOSTIC_FEATURES, "value_head_raw"):
+                    for cells, suffix in (("held-out mazes", ""), ("fitting mazes", "_in_sample")):
+                        if name == "value_head_raw" and suffix:
+                            continue
+                        key = f"{name}_{target}{suffix}"
+                        if target == "v_star" and name in ("encoder", "executor"):
+                            key = f"{name}{suffix}"  # r2_scores' own keys, measured by every run
+                        value = r2.get(key)
+                        lines.append({"seed": result["spec"]["params"]["seed"], "trained_up_to": model["trained_up_to"],
+                                      "target": target, "features": name, "cells": cells,
+                                      "r2": np.nan if value is None else float(value)})
+    df = pd.DataFrame(lines, columns=["seed", "trained_up_to", "target", "features", "cells", "r2"])
+    df.attrs.update(budget=budget, n_seeds=len(results),
+                    measured=bool(len(df)) and bool(df[df.target == "v_pi"].r2.notna().any()))
+    return df
+
+
 # --------------------------------------------------------------------------------------------
 # The experiment: one run per seed
 # --------------------------------------------------------------------------------------------
@@ -283,8 +396,9 @@ def _execute(run: RunSpec) -> dict:
     torch.manual_seed(p["seed"])
     shape = (3, h, w) if p["encoder"] == "conv" else None
     agent = make_agent(p["agent"], 3 * h * w, 8, depth=config.depth, seed=p["seed"], encoder_shape=shape)
-    fit_cells = maze_cells([m for level in config.levels for m in train[level][: config.r2_mazes]])
-    score_cells = maze_cells([m for level in config.levels for m in test[level][: config.r2_mazes]])
+    fit_mazes = [m for level in config.levels for m in train[level][: config.r2_mazes]]
+    score_mazes = [m for level in config.levels for m in test[level][: config.r2_mazes]]
+    fit_cells, score_cells = maze_cells(fit_mazes), maze_cells(score_mazes)
     with torch_threads(1):
         models = [("untrained", 0, copy.deepcopy(agent.state_dict()))]
         records, snapshots = train_curriculum(agent, train, config, seed=p["seed"])
@@ -296,7 +410,8 @@ def _execute(run: RunSpec) -> dict:
             analysis.append({
                 "model": name,
                 "trained_up_to": level,
-                "r2": r2_scores(agent, fit_cells, score_cells),
+                "r2": {**r2_scores(agent, fit_cells, score_cells),
+                       **r2_diagnostics(agent, fit_mazes, score_mazes, fit_cells, score_cells)},
                 "test_success": {str(lv): success_rate(agent, test[lv]) for lv in config.levels},
             })
     return {

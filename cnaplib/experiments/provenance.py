@@ -17,7 +17,7 @@ from pathlib import Path
 
 LIBRARY_DIR = Path(__file__).resolve().parent.parent
 """the cnaplib package folder"""
-PRESENTATION = ("report.py", "code_report.py", "figures.py", "learning_curves.py", "render.py", "explorer.py", "paper.py", "__main__.py", "experiments/verify.py")
+PRESENTATION = ("report.py", "code_report.py", "figures.py", "learning_curves.py", "render.py", "explorer.py", "paper.py", "stats.py", "verdicts.py", "__main__.py", "experiments/verify.py")
 """library files (relative to :data:`LIBRARY_DIR`) left out of the fingerprint"""
 
 

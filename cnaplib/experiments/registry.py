@@ -26,6 +26,10 @@ CATALOGUE = {
     "figure-4.4.2": "cnaplib.experiments.figure_4_4_2",
     "figure-4.4.3": "cnaplib.experiments.figure_4_4_3",
     "figure-4.4.4": "cnaplib.experiments.figure_4_4_4",
+    "table-4.2.1-as-coded": "cnaplib.experiments.as_coded",
+    "table-4.3.1-as-coded": "cnaplib.experiments.as_coded_4_3_1",
+    "as-coded-ablation": "cnaplib.experiments.as_coded_ablation",
+    "executor-ablation": "cnaplib.experiments.executor_ablation",
 }
 """experiment name -> the module that declares it (as ``EXPERIMENT``)"""
 
@@ -38,6 +42,10 @@ OUTPUTS = {
     "figure-4.4.2": ("figure-4.4.2", "table-4.4"),
     "figure-4.4.3": ("figure-4.4.3", "table-4.4"),
     "figure-4.4.4": ("figure-4.4.4", "table-4.4"),
+    "table-4.2.1-as-coded": ("table-4.2.1-as-coded",),
+    "table-4.3.1-as-coded": ("table-4.3.1-as-coded",),
+    "as-coded-ablation": ("as-coded-ablation",),
+    "executor-ablation": ("executor-ablation",),
 }
 """experiment name -> the report tables and figures it feeds (each declaration must agree)"""
 

@@ -21,8 +21,10 @@ import torch
 from ..envs import DISSERTATION_ENV_KWARGS, make_env
 from .registry import Experiment, RunSpec, slug
 
-AGENT_NAMES = ("ppo", "xlvin-r", "xlvin-b")
-"""the rows of Table 4.2.1"""
+AGENT_NAMES = ("ppo", "xlvin-r", "xlvin-b", "ppo-separate", "xlvin-r-separate", "xlvin-b-separate")
+"""the rows of Table 4.2.1; the '-separate' ones (not in the dissertation) take the value off the
+shared trunk, a critic of its own as SB3 builds it (cnaplib.agents.separate), and train with
+``ppo-separate``'s hyperparameters (:func:`cnaplib.agents.separate.separate_ppo_config`)"""
 
 COLUMNS = {
     "CartPole-v1": ("CartPole-v1", DISSERTATION_ENV_KWARGS["CartPole-v1"]),
@@ -55,6 +57,7 @@ def budget_overrides(budget: str, column: str) -> dict:
 
 def _runs(budget: str) -> list[RunSpec]:
     from ..agents import AGENTS
+    from ..agents.separate import separate_ppo_config
     from ..ppo import PPOConfig
     from ..weights import pretrained_info
 
@@ -64,6 +67,8 @@ def _runs(budget: str) -> list[RunSpec]:
         sha256 = pretrained_info(executor)["sha256"] if executor else None
         for column, (env_id, env_kwargs) in COLUMNS.items():
             config = PPOConfig.dissertation(env_id, **budget_overrides(budget, column))
+            if agent.endswith("-separate"):
+                config = separate_ppo_config(config)
             for seed in SEEDS[budget]:
                 params = {
                     "agent": agent,

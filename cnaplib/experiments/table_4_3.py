@@ -8,6 +8,8 @@ need (Table 4.3.1 is the 10-bin, one-step column shared by the other two):
 
 * agents ppo, cnap-r, cnap-b with 5, 10 and 15 bins and one message-passing step (Table 4.3.2);
 * cnap-r and cnap-b with 10 bins and 2 or 3 steps (Table 4.3.3).
+* beyond the dissertation, ``ppo-separate`` (5, 10, 15 bins) and ``cnap-r-separate`` (10 bins,
+  one step): the value from a critic of its own (:mod:`cnaplib.agents.separate`).
 
 The budget is the dissertation's for this environment (its code: 20 rollouts of 5 episodes over
 5 environments, one PPO update after each, 100 training episodes); as in its code, evaluations
@@ -26,8 +28,11 @@ from .table_4_2_1 import RESULT_KEYS
 
 AGENT_NAMES = ("ppo", "cnap-r", "cnap-b")
 """the rows of Tables 4.3.1 and 4.3.2"""
-AGENT_OF = {"ppo": "ppo", "cnap-r": "xlvin-r", "cnap-b": "xlvin-b"}
+AGENT_OF = {"ppo": "ppo", "cnap-r": "xlvin-r", "cnap-b": "xlvin-b", "ppo-separate": "ppo-separate", "cnap-r-separate": "xlvin-r-separate"}
 """row -> the cnaplib.agents name: CNAP's planner is XLVIN's, on binned actions"""
+SEPARATE_ROWS = ("ppo-separate", "cnap-r-separate")
+"""rows not in the dissertation: a critic of its own (cnaplib.agents.separate), ``ppo-separate``'s
+hyperparameters; ppo-separate at every bin count, cnap-r-separate at Table 4.3.1's setting only"""
 BINS = (5, 10, 15)
 """Table 4.3.2: action bins per dimension"""
 DEPTHS = (1, 2, 3)
@@ -52,6 +57,7 @@ def settings() -> list[tuple[str, int, int]]:
     """Every (row, bins, depth) some table needs, each once."""
     out = [(row, bins, MAIN_DEPTH) for row in AGENT_NAMES for bins in BINS]
     out += [(row, MAIN_BINS, depth) for row in AGENT_NAMES[1:] for depth in DEPTHS if depth != MAIN_DEPTH]
+    out += [("ppo-separate", bins, MAIN_DEPTH) for bins in BINS] + [("cnap-r-separate", MAIN_BINS, MAIN_DEPTH)]
     return out
 
 
@@ -72,7 +78,10 @@ def _runs(budget: str) -> list[RunSpec]:
     from ..agents import AGENTS
     from ..weights import pretrained_info
 
+    from ..agents.separate import separate_ppo_config
+
     config = dissertation_config(budget).params()
+    separate_config = separate_ppo_config(dissertation_config(budget)).params()
     runs = []
     for row, bins, depth in settings():
         if budget == "quick" and depth > QUICK_MAX_DEPTH:
@@ -88,7 +97,7 @@ def _runs(budget: str) -> list[RunSpec]:
                 "seed": seed,
                 "eval_episodes": EVAL_EPISODES[budget],
                 "eval_greedy": False,
-                "ppo": config,
+                "ppo": separate_config if row in SEPARATE_ROWS else config,
                 "executor": executor,
                 "executor_sha256": pretrained_info(executor)["sha256"] if executor else None,
             }
