@@ -22,3 +22,4 @@ parts:
       - file: book/appendix_hyperparameters
       - file: book/appendix_provenance
       - file: book/running_on_a_cluster
+      - file: book/appendix_developer

@@ -56,6 +56,59 @@ def seed_values(runs: dict[str, dict], metric: str, **params) -> np.ndarray:
     return np.array([r[metric] for r in chosen], dtype=float)
 
 
+def eval_curves(runs: dict[str, dict], rows, panels: dict[str, dict], *, ylabel: str, budget: str, labels=None):
+    """The per-update evaluation curves of chapters 3 and 5: one panel per setting, one line per
+    row (the mean over its seeds), a band from the seeds' min to max where there are several.
+
+    ``runs``: run id -> result (:func:`cnaplib.experiments.load_results`), each with
+    ``train.eval_means``; ``rows``: the agents, in legend order; ``panels``: panel title -> the
+    spec params every run of that panel has (e.g. ``{"column": "Acrobot-v1"}``); ``labels``: row ->
+    legend name (default the row). Rows whose mean curves are identical would hide one another, so
+    they are drawn a little apart and the panel says so. Returns the matplotlib figure.
+    """
+    import matplotlib.pyplot as plt
+    import seaborn as sns
+
+    if not panels:
+        raise ValueError("panels must name at least one panel (title -> spec params)")
+    rows, labels = tuple(rows), labels or {}
+    colours = dict(zip(rows, sns.color_palette()))
+    styles = dict(zip(rows, [("-", "o"), ("--", "s"), (":", "^"), ("-.", "D")] * len(rows)))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.7 * len(panels), 3.9), layout="constrained", squeeze=False)
+    for ax, (title, params) in zip(axes[0], panels.items()):
+        curves = {}
+        for row in rows:
+            chosen = [r for r in runs.values() if r["spec"]["params"].get("agent") == row
+                      and all(r["spec"]["params"].get(k) == v for k, v in params.items())]
+            if chosen:
+                curves[row] = np.array([r["train"]["eval_means"] for r in chosen], dtype=float)
+        means = {row: c.mean(0) for row, c in curves.items()}
+        same = [a for a in means if any(b != a and np.array_equal(means[a], means[b]) for b in means)]
+        step = 0.01 * max(np.abs(np.concatenate(list(means.values()))).max(), 1.0) if means else 0.0
+        for row, c in curves.items():
+            offset = (same.index(row) - (len(same) - 1) / 2) * step if row in same else 0.0
+            x = np.arange(1, c.shape[1] + 1)
+            line, marker = styles[row]
+            ax.plot(x, means[row] + offset, line, marker=marker, markevery=max(1, len(x) // 8), ms=5,
+                    color=colours[row], label=labels.get(row, row))
+            if len(c) > 1:
+                ax.fill_between(x, c.min(0), c.max(0), color=colours[row], alpha=0.15)
+        if len(same) > 1:
+            level = np.mean([means[a].mean() for a in same])
+            if all(np.ptp(means[a]) == 0 for a in same):  # flat lines: give the panel a readable scale
+                ax.set_ylim(level - 25 * step, level + 25 * step)
+            who = "all the agents" if len(same) == len(curves) else " and ".join(labels.get(a, a) for a in same)
+            ax.text(0.5, 0.95, f"{who}: the same at every update\n(lines drawn {step:g} apart so that all show)",
+                    transform=ax.transAxes, ha="center", va="top", fontsize=9)
+        ax.set(title=title, xlabel="PPO update", ylabel=ylabel)
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="outside lower center", ncol=len(rows), frameon=False)
+    n_seeds = len({r["spec"]["params"].get("seed") for r in runs.values()})
+    fig.suptitle(f"Evaluation after every update ({budget} budget): " + (
+        f"mean over {n_seeds} seeds, band = min..max" if n_seeds > 1 else "one seed (n = 1), no band"))
+    return fig
+
+
 def t_interval(values, confidence: float = 0.95) -> tuple[float, float]:
     """(low, high): the t-interval of the mean of ``values`` (one per seed) at ``confidence``."""
     from scipy import stats

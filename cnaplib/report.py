@@ -69,6 +69,10 @@ class TableSpec:
     """what n counts, for the printed table"""
     decimals: int | None = None
     """decimals of our numbers, if not the metric's default (Table 4.3's rewards lie near 0)"""
+    added_rows: tuple[str, ...] = ()
+    """rows of ours added after the table was first reproduced (baselines beside the dissertation's,
+    e.g. 'ppo-separate'): shown, with n = 0 until their runs land, but not needed for the table to
+    count as reproduced at a budget (:func:`available_budget`)"""
 
     @property
     def experiments(self) -> tuple[str, ...]:
@@ -114,6 +118,7 @@ TABLES["table-4.2.1"] = TableSpec(
     _seed_runs,
     _per_seed,
     items="seeds",
+    added_rows=("ppo-separate", "xlvin-r-separate", "xlvin-b-separate"),
 )
 TABLES["ppo-reference"] = TableSpec(
     "ppo-reference",
@@ -124,6 +129,7 @@ TABLES["ppo-reference"] = TableSpec(
     _seed_runs,
     _per_seed,
     items="seeds",
+    added_rows=("stable-baselines3-defaults", "ppo-separate"),
 )
 
 
@@ -153,6 +159,7 @@ for _name in ("table-4.3.1", "table-4.3.2", "table-4.3.3"):
     TABLES[_name] = TableSpec(
         _name, "table-4.3", (*PAPER_TABLES[_name].rows, *_SEPARATE_ROWS.get(_name, ())), PAPER_TABLES[_name].columns,
         ("best-during-training", "final"), _cnap_runs, _per_seed, items="seeds", decimals=2,
+        added_rows=_SEPARATE_ROWS.get(_name, ()),
     )
 
 
@@ -244,11 +251,13 @@ def get_table(name: str) -> TableSpec:
 
 
 def _needed_runs(spec: TableSpec, budget: str) -> set[str]:
-    return {run_id for row in spec.rows for column in spec.columns for run_id in spec.cell_runs(row, column, budget)}
+    """The runs a table needs to count as reproduced at ``budget``: all but its added rows'."""
+    rows = [row for row in spec.rows if row not in spec.added_rows]
+    return {run_id for row in rows for column in spec.columns for run_id in spec.cell_runs(row, column, budget)}
 
 
 def available_budget(name: str, results_dir: str | Path = RESULTS_DIR) -> str:
-    """``full`` if every run table ``name`` needs has a current full-budget result, else ``quick``."""
+    """``full`` if every run table ``name`` needs (its added rows aside) has a full-budget result, else ``quick``."""
     spec = get_table(name)
     full = _load(spec, "full", results_dir)
     return "full" if _needed_runs(spec, "full") <= set(full) else "quick"
@@ -294,7 +303,8 @@ def table(name: str, budget: str | None = None, results_dir: str | Path = RESULT
                 p_mean, p_std = paper.get((row, column, metric), (math.nan, math.nan))
                 lines.append([row, column, metric, mean, std, n, p_mean, p_std, budget])
     df = pd.DataFrame(lines, columns=COLUMNS)
-    used = [results[r] for r in _needed_runs(spec, budget) if r in results]
+    shown = {r for row in spec.rows for column in spec.columns for r in spec.cell_runs(row, column, budget)}
+    used = [results[r] for r in shown if r in results]  # the added rows too: say which code made every number
     df.attrs.update(
         table=name,
         eval_episodes=sorted({r["spec"]["params"]["eval_episodes"] for r in used if "eval_episodes" in r["spec"]["params"]}),

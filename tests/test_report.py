@@ -239,3 +239,30 @@ def test_graph_layout_places_every_node_and_keeps_components_apart():
             assert (hi_a < lo_b).any() or (hi_b < lo_a).any()
     again = graph_layout(graph, seed=0)
     assert all(np.array_equal(pos[n], again[n]) for n in graph.nodes)  # one seed, one drawing
+
+
+def test_added_rows_are_shown_but_not_needed_for_a_table_to_count_as_full(tmp_path):
+    """A row of ours added later (ppo-separate) must not send a reproduced table back to the quick
+    budget; it shows n = 0 until its runs land, and counts once they have."""
+    from cnaplib.experiments import result_path, runs_of
+    from cnaplib.io import atomic_write_json
+
+    spec = report.get_table("table-4.2.1")
+    assert "ppo-separate" in spec.added_rows and set(spec.added_rows) < set(spec.rows)
+    runs = {r.run_id: r for r in runs_of("table-4.2.1", "full")}
+
+    def write(run_ids):
+        for run_id in run_ids:
+            result = {"spec": runs[run_id].to_dict(), "best-during-training": 1.0, "final": 1.0,
+                      "train": {"eval_means": [1.0], "episode_returns": [], "total_steps": 1}}
+            atomic_write_json(result_path("table-4.2.1", "full", run_id, tmp_path), result)
+
+    paper_rows = [r for r in spec.rows if r not in spec.added_rows]
+    write([r for row in paper_rows for c in spec.columns for r in spec.cell_runs(row, c, "full")])
+    assert report.available_budget("table-4.2.1", tmp_path) == "full"
+    df = report.table("table-4.2.1", results_dir=tmp_path)
+    assert (df.budget == "full").all()
+    assert (df[df.row.isin(spec.added_rows)].n == 0).all() and (df[df.row.isin(paper_rows)].n == 5).all()
+    write(spec.cell_runs("ppo-separate", "Acrobot-v1", "full"))
+    line = report.table("table-4.2.1", "full", tmp_path).query("row == 'ppo-separate' and column == 'Acrobot-v1'")
+    assert (line.n == 5).all() and (line.ours_mean == 1.0).all()
