@@ -133,7 +133,9 @@ def test_every_table_cell_has_its_runs_declared():
                     depth = declared[ids[0]].params["depth"] if ids[0] in declared else 3
                     assert set(ids) <= set(declared) or (budget == "quick" and depth > table_4_3.QUICK_MAX_DEPTH)
     full = experiments.runs_of("table-4.3", "full")
-    assert len(full) == 13 * 5  # 9 (agent, bins) at one step + 4 (CNAP, 2 or 3 steps) at 10 bins
+    # 9 (agent, bins) at one step + 4 (CNAP, 2 or 3 steps) at 10 bins, and our added rows:
+    # ppo-separate at the 3 bin counts, cnap-r-separate at 10 bins (Table 4.3.1's setting)
+    assert len(full) == (13 + 3 + 1) * 5
     p = {r.run_id: r.params for r in full}["cnap-b-bins15-depth1-seed3"]
     assert p["env_kwargs"] == {"n_bins": 15} and p["executor"] == "binary-tree" and not p["eval_greedy"]
     assert p["ppo"]["n_rollouts"] == 20 and p["ppo"]["episodes_per_rollout"] == 5 and p["ppo"]["n_envs"] == 5
