@@ -73,6 +73,9 @@ class TableSpec:
     """rows of ours added after the table was first reproduced (baselines beside the dissertation's,
     e.g. 'ppo-separate'): shown, with n = 0 until their runs land, but not needed for the table to
     count as reproduced at a budget (:func:`available_budget`)"""
+    extends: str | None = None
+    """the table whose cells this one extends with more seeds (``<table>-more-seeds``): the same
+    runs and then more, so its claims are that table's, listed again as an extra"""
 
     @property
     def experiments(self) -> tuple[str, ...]:
@@ -241,6 +244,27 @@ def _as_coded_tables() -> dict[str, TableSpec]:
 
 
 TABLES.update(_as_coded_tables())
+
+
+def _more_seeds_tables() -> dict[str, TableSpec]:
+    """``<source>-more-seeds``: a source table's cells of :data:`cnaplib.experiments.more_seeds.CELLS`,
+    over the source's seeds and then the extra ones."""
+    from .experiments.more_seeds import CELLS, EXTRA_SEEDS, run_id
+
+    out = {}
+    for source, rows, columns in CELLS:
+        base = TABLES[source]
+
+        def cell_runs(row, column, budget, base=base, source=source):
+            return [*base.cell_runs(row, column, budget), *(run_id(source, row, column, s) for s in EXTRA_SEEDS[budget])]
+
+        name = f"{source}-more-seeds"
+        out[name] = TableSpec(name, (source, "more-seeds"), rows, columns, base.metrics, cell_runs, _per_seed,
+                              items="seeds", extends=source)
+    return out
+
+
+TABLES.update(_more_seeds_tables())
 
 
 def get_table(name: str) -> TableSpec:

@@ -15,6 +15,10 @@
   separate critic; ``*-separate`` agents) make no claims; :func:`likely_reason` cites them.
   Table 4.3.3 has no PPO row; its baseline is Table 4.3.1's PPO (10 bins). A cell that another
   table's claim already covers (Table 4.3.2's 10 bins, Table 4.3.3's 1 step) is listed once.
+  Where five seeds left a claim open and its runs are cheap, ``more-seeds`` ran ten more
+  (:mod:`cnaplib.experiments.more_seeds`): the claim is listed again over all fifteen, its
+  protocol prefixed ``extra seeds`` and column ``extra_seeds`` true; :func:`counts` leaves these
+  repeats out.
 * **r2** (Figure 4.2.2, sections 4.2.2-4.2.3): the R² of a linear read-out of V* from the encoder's
   and the executor's output on held-out mazes, after the whole curriculum; ours over seeds.
 * **curve** (Figures 4.4.2-4.4.4, :data:`cnaplib.paper.CURVE_CLAIMS`): from
@@ -58,7 +62,7 @@ from .paper import TABLES as PAPER_TABLES
 
 CSV_COLUMNS = ["claim", "source", "paper", "ours", "ci_low", "ci_high", "n", "verdict", "protocol", "budget"]
 """the exact header of ``report verdicts --csv``"""
-EXTRA_COLUMNS = ["kind", "poi", "poi_low", "poi_high", "table", "row", "column", "baseline", "metric", "tolerance"]
+EXTRA_COLUMNS = ["kind", "extra_seeds", "poi", "poi_low", "poi_high", "table", "row", "column", "baseline", "metric", "tolerance"]
 """further columns of :func:`verdicts`' DataFrame (not in the CSV)"""
 VERDICTS = ("reproduced", "not reproduced", "inconclusive")
 """the three verdicts"""
@@ -68,6 +72,9 @@ WIDE = 4.0
 """a value claim's interval wider than WIDE * tolerance is inconclusive"""
 COMPARISON_TABLES = ("table-4.2.1", "table-4.3.1", "table-4.3.2", "table-4.3.3")
 """the dissertation's agent-over-PPO tables; variants named '<table>-<protocol>' are found in report.TABLES"""
+EXTRA_SEEDS_LABEL = "extra seeds "
+"""the protocol prefix of claims measured over more seeds than the dissertation's five
+(:mod:`cnaplib.experiments.more_seeds`)"""
 BASELINE = "ppo"
 """the dissertation's baseline row"""
 SEPARATE = "-separate"
@@ -121,6 +128,7 @@ def _name(key: str) -> str:
 
 def _line(**fields) -> dict:
     line = dict.fromkeys(CSV_COLUMNS + EXTRA_COLUMNS, math.nan)
+    line["extra_seeds"] = False
     line.update(fields)
     return line
 
@@ -151,13 +159,21 @@ def _accuracy_claims(cells: _Cells, budget: str | None) -> list[dict]:
     return lines
 
 
-def _variants(base: str) -> list[tuple[str, str]]:
-    """(table name, protocol prefix) of the dissertation's table ``base`` and its variants in report.TABLES."""
+def _variants(base: str, extra_seeds: bool = True) -> list[tuple[str, str]]:
+    """(table name, protocol prefix) of the dissertation's table ``base`` and its variants in
+    report.TABLES: another protocol ('table-4.2.1-as-coded': 'as-coded '), and, unless
+    ``extra_seeds`` is false, the tables that extend one with more seeds ('table-4.2.1-more-seeds':
+    'extra seeds ', 'table-4.2.1-as-coded-more-seeds': 'as-coded extra seeds ')."""
     from .report import TABLES
 
-    out = [(base, "")]
-    out += [(name, name[len(base) + 1:] + " ") for name in TABLES if name.startswith(base + "-")]
-    return out
+    def prefix(name: str) -> str:
+        extends = TABLES[name].extends
+        if extends is not None:
+            return prefix(extends) + EXTRA_SEEDS_LABEL
+        return "" if name == base else name[len(base) + 1:] + " "
+
+    return [(base, "")] + [(name, prefix(name)) for name in TABLES
+                           if name.startswith(base + "-") and (extra_seeds or TABLES[name].extends is None)]
 
 
 def _baseline_cell(name: str, base: str, column: str, paper_column: str):
@@ -189,6 +205,7 @@ def _comparison_line(cells: _Cells, budget: str | None, base: str, name: str, pr
                  paper=paper_gain, ours=ours, ci_low=low, ci_high=high, n=n, verdict=comparison_verdict(low, high, paper_gain),
                  protocol=prefix + metric, budget=b, kind="comparison", poi=poi, poi_low=poi_low, poi_high=poi_high,
                  table=name, row=row, column=column, baseline=BASELINE, metric=metric, base_table=base_cell[0],
+                 extra_seeds=prefix.endswith(EXTRA_SEEDS_LABEL),
                  base_column=base_cell[2], paper_column=paper_column)
 
 
@@ -280,8 +297,11 @@ def verdicts(budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -
     return df
 
 
-def counts(df: pd.DataFrame) -> pd.Series:
-    """How many claims have each verdict (all three, zeros included)."""
+def counts(df: pd.DataFrame, extra_seeds: bool = False) -> pd.Series:
+    """How many claims have each verdict (all three, zeros included). The lines over extra seeds
+    repeat a five-seed line's claim, so they are left out unless ``extra_seeds``."""
+    if not extra_seeds:
+        df = df[~df["extra_seeds"].astype(bool)]
     return df["verdict"].value_counts().reindex(list(VERDICTS), fill_value=0)
 
 
@@ -290,9 +310,10 @@ def format_verdicts(df: pd.DataFrame) -> str:
     shown = df[CSV_COLUMNS].copy()
     for column in ("paper", "ours", "ci_low", "ci_high"):
         shown[column] = shown[column].map(lambda v: "—" if pd.isna(v) else f"{v:.3g}")
-    c = counts(df)
+    c, extra = counts(df), int(df["extra_seeds"].astype(bool).sum())
     total = ", ".join(f"{v} {k}" for k, v in c.items())
-    return "\n".join([shown.to_string(index=False), f"{len(df)} claims: {total}",
+    also = f" (and {extra} lines over extra seeds, protocol '{EXTRA_SEEDS_LABEL.strip()} ...', not counted)" if extra else ""
+    return "\n".join([shown.to_string(index=False), f"{c.sum()} claims: {total}{also}",
                       "decision rule: python -c 'import cnaplib.verdicts as v; print(v.__doc__)'"])
 
 
@@ -372,7 +393,7 @@ def likely_reason(line, df: pd.DataFrame | None = None, results_dir: str | Path 
             evidence["gain_best_during_training"] = best
             parts["selection on test episodes: best-during-training gains more"] = best - line["ours"]
         if df is not None:
-            for name, _ in _variants(base_paper_table)[1:]:
+            for name, _ in _variants(base_paper_table, extra_seeds=False)[1:]:
                 other = df[(df.table == name) & (df.row == line["row"]) & (df.column == line["column"])
                            & (df.baseline == line["baseline"]) & (df.metric == line["metric"])]
                 if len(other) and np.isfinite(other.ours).any():

@@ -101,7 +101,7 @@ def test_synthetic_comparisons_get_the_known_verdicts(seed_store):
     assert line.paper == pytest.approx(paper[("xlvin-r", "CartPole-v1", "best-during-training")][0]
                                        - paper[("ppo", "CartPole-v1", "best-during-training")][0])
     c = verdicts.counts(df)
-    assert list(c.index) == list(verdicts.VERDICTS) and c.sum() == len(df)
+    assert list(c.index) == list(verdicts.VERDICTS) and c.sum() == (~df.extra_seeds).sum()
 
 
 def test_reason_of_a_not_reproduced_claim_is_computed_from_results(seed_store):

@@ -148,10 +148,12 @@ def _params(agent, column, env_id, env_kwargs, seed, budget, ppo_overrides, prot
     }
 
 
-def runs_4_2_1(budget: str) -> list[RunSpec]:
+def runs_4_2_1(budget: str, seeds: tuple[int, ...] | None = None) -> list[RunSpec]:
+    """The runs of ``budget`` (``seeds``: other seeds than the budget's, for ``more-seeds``)."""
     return [RunSpec("table-4.2.1-as-coded", seed_run_id(row, column, seed),
                     _params(row, column, env_id, env_kwargs, seed, budget, None, None))
-            for row in ROWS_4_2_1 for column, (env_id, env_kwargs) in COLUMNS_4_2_1.items() for seed in SEEDS[budget]]
+            for row in ROWS_4_2_1 for column, (env_id, env_kwargs) in COLUMNS_4_2_1.items()
+            for seed in (SEEDS[budget] if seeds is None else seeds)]
 
 
 def run_id_4_3_1(row: str, seed: int) -> str:

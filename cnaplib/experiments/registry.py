@@ -30,6 +30,7 @@ CATALOGUE = {
     "table-4.3.1-as-coded": "cnaplib.experiments.as_coded_4_3_1",
     "as-coded-ablation": "cnaplib.experiments.as_coded_ablation",
     "executor-ablation": "cnaplib.experiments.executor_ablation",
+    "more-seeds": "cnaplib.experiments.more_seeds",
 }
 """experiment name -> the module that declares it (as ``EXPERIMENT``)"""
 
@@ -46,6 +47,7 @@ OUTPUTS = {
     "table-4.3.1-as-coded": ("table-4.3.1-as-coded",),
     "as-coded-ablation": ("as-coded-ablation",),
     "executor-ablation": ("executor-ablation",),
+    "more-seeds": ("table-4.2.1-more-seeds", "table-4.2.1-as-coded-more-seeds"),
 }
 """experiment name -> the report tables and figures it feeds (each declaration must agree)"""
 

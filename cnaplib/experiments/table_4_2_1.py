@@ -55,7 +55,8 @@ def budget_overrides(budget: str, column: str) -> dict:
     return {}
 
 
-def _runs(budget: str) -> list[RunSpec]:
+def _runs(budget: str, seeds: tuple[int, ...] | None = None) -> list[RunSpec]:
+    """The runs of ``budget`` (``seeds``: other seeds than the budget's, for ``more-seeds``)."""
     from ..agents import AGENTS
     from ..agents.separate import separate_ppo_config
     from ..ppo import PPOConfig
@@ -69,7 +70,7 @@ def _runs(budget: str) -> list[RunSpec]:
             config = PPOConfig.dissertation(env_id, **budget_overrides(budget, column))
             if agent.endswith("-separate"):
                 config = separate_ppo_config(config)
-            for seed in SEEDS[budget]:
+            for seed in SEEDS[budget] if seeds is None else seeds:
                 params = {
                     "agent": agent,
                     "column": column,
