@@ -241,44 +241,28 @@ def train_as_coded(agent, env_id, config, protocol: Protocol, *, seed, eval_epis
     With ``Protocol()`` this is ``train(..., eval_every_update=True)``, the same numbers bit for
     bit. The final metric is ours in every case: ``eval_episodes`` fresh test episodes.
     """
-    from .envs import BATCHED_ENVS, make_vector_env
-    from .ppo import EpisodeLog, TrainResult, collect_rollout, evaluate, make_batch, make_optimizer, ppo_update, run_seeds
+    from .ppo import TrainingRun, collect_rollout, make_batch, ppo_update
     from .threads import torch_threads
 
-    start = time.perf_counter()
-    train_seed, eval_seed, test_seed = run_seeds(seed)
-    torch.manual_seed(seed)
-    generator = torch.Generator().manual_seed(seed)
-    env_kwargs = env_kwargs or {}
-    mode = "vector_entry_point" if env_id in BATCHED_ENVS else "sync"
-    envs = make_vector_env(env_id, config.n_envs, vectorization_mode=mode, **env_kwargs)
-    normaliser = None
-    if config.normalise:
-        from .envs import NormaliseVector, Normaliser
-
-        normaliser = Normaliser(envs.single_observation_space.shape, config.n_envs, config.gamma)
-        envs = NormaliseVector(envs, normaliser)
-    normalise = None if normaliser is None else normaliser.normalise_frozen
-    obs, _ = envs.reset(seed=train_seed)
-    optimizer = make_optimizer(agent, config.lr)
-    log, losses, eval_means, eval_steps, eval_time = EpisodeLog(config.n_envs), [], [], [], 0.0
+    run = TrainingRun.start(agent, env_id, config, seed=seed, env_kwargs=env_kwargs)
+    log, losses = run.log, run.losses
     # The original draws TransE's negatives from the minibatch: no replay buffer to fill
     on_rollout = getattr(agent, "on_rollout", None) if protocol.transe_data == "ours" else None
     running = None
     if protocol.eval_protocol == "running":  # seeded like the training envs (seed + rank)
-        running = RunningEvaluator(env_id, config.n_envs, train_seed, eval_episodes, greedy=eval_greedy,
-                                   env_kwargs=env_kwargs, normalise=normalise)
+        running = RunningEvaluator(env_id, config.n_envs, run.train_seed, eval_episodes, greedy=eval_greedy,
+                                   env_kwargs=run.env_kwargs, normalise=run.normalise)
     n_updates = config.n_rollouts * config.updates_per_rollout
     with torch_threads(threads):
         for r in range(config.n_rollouts):
             if protocol.reset_each_rollout and r > 0:
-                obs, _ = envs.reset()  # not reseeded; the running episodes are dropped, as uncounted
+                run.obs, _ = run.envs.reset()  # not reseeded; the running episodes are dropped, as uncounted
                 log._return[:], log._length[:] = 0.0, 0
-            rollout, obs = collect_rollout(agent, envs, obs, log, steps=config.steps_per_rollout,
-                                           episodes=config.episodes_per_rollout)
+            rollout, run.obs = collect_rollout(agent, run.envs, run.obs, log, steps=config.steps_per_rollout,
+                                               episodes=config.episodes_per_rollout)
             batch = make_batch(rollout, config)
             if protocol.transe_data == "batch":
-                batch["next_obs"] = _next_obs_after_reset(rollout, obs).flatten(0, 1)
+                batch["next_obs"] = _next_obs_after_reset(rollout, run.obs).flatten(0, 1)
             if on_rollout is not None:
                 on_rollout(batch["obs"], batch["actions"], batch["next_obs"])
             update_config = config
@@ -287,28 +271,19 @@ def train_as_coded(agent, env_id, config, protocol: Protocol, *, seed, eval_epis
                 update_config = dataclasses.replace(config, minibatch_size=size)
             for _ in range(config.updates_per_rollout):
                 if config.lr_decay:
-                    optimizer.param_groups[0]["lr"] = config.lr * (1 - len(losses) / n_updates)
-                losses.append(ppo_update(agent, optimizer, batch, update_config, generator=generator))
-                t = time.perf_counter()
+                    run.optimizer.param_groups[0]["lr"] = config.lr * (1 - len(losses) / n_updates)
+                losses.append(ppo_update(agent, run.optimizer, batch, update_config, generator=run.generator))
                 if running is None:
-                    eval_means.append(evaluate(agent, env_id, eval_episodes, seed=eval_seed, greedy=eval_greedy,
-                                               env_kwargs=env_kwargs, threads=None, normalise=normalise))
+                    run.evaluate_now(agent, eval_episodes, greedy=eval_greedy)
                 else:
-                    eval_means.append(running(agent))
-                eval_steps.append(log.steps)
-                eval_time += time.perf_counter() - t
-        envs.close()
+                    t = time.perf_counter()
+                    run.eval_means.append(running(agent))
+                    run.eval_steps.append(log.steps)
+                    run.eval_time += time.perf_counter() - t
+        run.envs.close()
         if running is not None:
             running.close()
-        t = time.perf_counter()
-        final = evaluate(agent, env_id, eval_episodes, seed=test_seed, greedy=eval_greedy,
-                         env_kwargs=env_kwargs, threads=None, normalise=normalise)
-        eval_time += time.perf_counter() - t
-    return TrainResult(
-        episode_returns=log.returns, episode_lengths=log.lengths, episode_end_steps=log.end_steps,
-        eval_means=eval_means, eval_steps=eval_steps, final=final, losses=losses,
-        total_steps=log.steps, wall_time_s=time.perf_counter() - start, eval_time_s=eval_time,
-    )
+        return run.finish(agent, eval_episodes, greedy=eval_greedy)
 
 
 def run_record(p: dict) -> dict:

@@ -553,6 +553,80 @@ class TrainResult:
         return {**dataclasses.asdict(self), "best": self.best}
 
 
+@dataclass
+class TrainingRun:
+    """What :func:`train` and its variants (:func:`cnaplib.as_coded.train_as_coded`) share: one run's
+    environments, seeds, optimiser and logs, set up in one fixed order (torch's seed, then the
+    minibatch generator, the environments and their reset: the run's random numbers depend on it),
+    the evaluations timed, and the run closed into a :class:`TrainResult`."""
+
+    env_id: str
+    env_kwargs: dict
+    envs: object
+    obs: object
+    optimizer: torch.optim.Optimizer
+    generator: torch.Generator
+    log: EpisodeLog
+    train_seed: int
+    eval_seed: int
+    test_seed: int
+    normaliser: object
+    start_time: float
+    losses: list = field(default_factory=list)
+    eval_means: list = field(default_factory=list)
+    eval_steps: list = field(default_factory=list)
+    eval_time: float = 0.0
+
+    @classmethod
+    def start(cls, agent, env_id, config: PPOConfig, *, seed, env_kwargs=None, normaliser=None) -> "TrainingRun":
+        start_time = time.perf_counter()
+        train_seed, eval_seed, test_seed = run_seeds(seed)
+        torch.manual_seed(seed)
+        generator = torch.Generator().manual_seed(seed)
+        env_kwargs = env_kwargs or {}
+        # SAME_STEP autoreset; batched numpy copies where we have them (the same episodes, bit for bit)
+        mode = "vector_entry_point" if env_id in BATCHED_ENVS else "sync"
+        envs = make_vector_env(env_id, config.n_envs, vectorization_mode=mode, **env_kwargs)
+        if config.normalise:
+            from cnaplib.envs import NormaliseVector, Normaliser
+
+            if normaliser is None:
+                normaliser = Normaliser(envs.single_observation_space.shape, config.n_envs, config.gamma)
+            envs = NormaliseVector(envs, normaliser)
+        elif normaliser is not None:
+            raise ValueError("normaliser was given, but config.normalise is False: set it, or pass none")
+        obs, _ = envs.reset(seed=train_seed)
+        return cls(env_id, env_kwargs, envs, obs, make_optimizer(agent, config.lr), generator,
+                   EpisodeLog(config.n_envs), train_seed, eval_seed, test_seed, normaliser, start_time)
+
+    @property
+    def normalise(self):
+        """Observations as the evaluations see them: through the normaliser, frozen (None: raw)."""
+        return None if self.normaliser is None else self.normaliser.normalise_frozen
+
+    def timed_evaluation(self, agent, episodes, *, seed, greedy) -> float:
+        t = time.perf_counter()
+        mean = evaluate(agent, self.env_id, episodes, seed=seed, greedy=greedy, env_kwargs=self.env_kwargs,
+                        threads=None, normalise=self.normalise)
+        self.eval_time += time.perf_counter() - t
+        return mean
+
+    def evaluate_now(self, agent, episodes, *, greedy) -> None:
+        """One evaluation during training, on the run's evaluation seed, logged against the steps so far."""
+        self.eval_means.append(self.timed_evaluation(agent, episodes, seed=self.eval_seed, greedy=greedy))
+        self.eval_steps.append(self.log.steps)
+
+    def finish(self, agent, episodes, *, greedy) -> TrainResult:
+        """Evaluate the final policy on fresh test episodes and return everything measured."""
+        final = self.timed_evaluation(agent, episodes, seed=self.test_seed, greedy=greedy)
+        log = self.log
+        return TrainResult(
+            episode_returns=log.returns, episode_lengths=log.lengths, episode_end_steps=log.end_steps,
+            eval_means=self.eval_means, eval_steps=self.eval_steps, final=final, losses=self.losses,
+            total_steps=log.steps, wall_time_s=time.perf_counter() - self.start_time, eval_time_s=self.eval_time,
+        )
+
+
 def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, eval_episodes=100,
           eval_greedy=True, progress=True, env_kwargs=None, threads=1, normaliser=None) -> TrainResult:
     """Train ``agent`` with PPO on ``env_id`` within ``config``'s budget.
@@ -567,59 +641,28 @@ def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, ev
     environments update (pass one to keep its statistics with the agent; default: a fresh one);
     evaluations see observations through it, frozen.
     """
-    start = time.perf_counter()
-    train_seed, eval_seed, test_seed = run_seeds(seed)
-    torch.manual_seed(seed)
-    generator = torch.Generator().manual_seed(seed)
-    env_kwargs = env_kwargs or {}
-    # SAME_STEP autoreset; batched numpy copies where we have them (the same episodes, bit for bit)
-    mode = "vector_entry_point" if env_id in BATCHED_ENVS else "sync"
-    envs = make_vector_env(env_id, config.n_envs, vectorization_mode=mode, **env_kwargs)
-    if config.normalise:
-        from cnaplib.envs import NormaliseVector, Normaliser
-
-        if normaliser is None:
-            normaliser = Normaliser(envs.single_observation_space.shape, config.n_envs, config.gamma)
-        envs = NormaliseVector(envs, normaliser)
-    elif normaliser is not None:
-        raise ValueError("normaliser was given, but config.normalise is False: set it, or pass none")
-    normalise = None if normaliser is None else normaliser.normalise_frozen
-    obs, _ = envs.reset(seed=train_seed)
-    optimizer = make_optimizer(agent, config.lr)
-    log, losses, eval_means, eval_steps, eval_time = EpisodeLog(config.n_envs), [], [], [], 0.0
+    run = TrainingRun.start(agent, env_id, config, seed=seed, env_kwargs=env_kwargs, normaliser=normaliser)
+    log, losses, eval_means = run.log, run.losses, run.eval_means
     on_rollout = getattr(agent, "on_rollout", None)
     n_updates = config.n_rollouts * config.updates_per_rollout
     bar = tqdm(total=n_updates, desc=f"PPO {env_id} seed {seed}", disable=not progress)
     with torch_threads(threads):
         for _ in range(config.n_rollouts):
-            rollout, obs = collect_rollout(agent, envs, obs, log, steps=config.steps_per_rollout,
-                                           episodes=config.episodes_per_rollout)
+            rollout, run.obs = collect_rollout(agent, run.envs, run.obs, log, steps=config.steps_per_rollout,
+                                               episodes=config.episodes_per_rollout)
             batch = make_batch(rollout, config)
             if on_rollout is not None:
                 on_rollout(batch["obs"], batch["actions"], batch["next_obs"])
             for _ in range(config.updates_per_rollout):
                 if config.lr_decay:
-                    optimizer.param_groups[0]["lr"] = config.lr * (1 - len(losses) / n_updates)
-                losses.append(ppo_update(agent, optimizer, batch, config, generator=generator))
+                    run.optimizer.param_groups[0]["lr"] = config.lr * (1 - len(losses) / n_updates)
+                losses.append(ppo_update(agent, run.optimizer, batch, config, generator=run.generator))
                 if eval_every_update:
-                    t = time.perf_counter()
-                    eval_means.append(evaluate(agent, env_id, eval_episodes, seed=eval_seed,
-                                               greedy=eval_greedy, env_kwargs=env_kwargs,
-                                               threads=None, normalise=normalise))
-                    eval_steps.append(log.steps)
-                    eval_time += time.perf_counter() - t
+                    run.evaluate_now(agent, eval_episodes, greedy=eval_greedy)
                 recent = np.mean(log.returns[-10:]) if log.returns else float("nan")
                 bar.set_postfix(train=f"{recent:.1f}",
                                 eval=f"{eval_means[-1]:.1f}" if eval_means else "-")
                 bar.update()
         bar.close()
-        envs.close()
-        t = time.perf_counter()
-        final = evaluate(agent, env_id, eval_episodes, seed=test_seed, greedy=eval_greedy,
-                         env_kwargs=env_kwargs, threads=None, normalise=normalise)
-        eval_time += time.perf_counter() - t
-    return TrainResult(
-        episode_returns=log.returns, episode_lengths=log.lengths, episode_end_steps=log.end_steps,
-        eval_means=eval_means, eval_steps=eval_steps, final=final, losses=losses,
-        total_steps=log.steps, wall_time_s=time.perf_counter() - start, eval_time_s=eval_time,
-    )
+        run.envs.close()
+        return run.finish(agent, eval_episodes, greedy=eval_greedy)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..envs import DISCRETISED_MCC_ID, DISSERTATION_ENV_KWARGS
 from .registry import Experiment, RunSpec, slug
-from .table_4_2_1 import RESULT_KEYS
+from .table_4_2_1 import RESULT_KEYS, agent_run_params
 
 AGENT_NAMES = ("xlvin-r", "xlvin-r-random", "ppo-transe", "ppo-wide", "ppo")
 """the table's rows: XLVIN-R, its three controls, the baseline"""
@@ -36,8 +36,6 @@ COLUMNS = {
 """column -> (environment id, make kwargs): Table 4.2.1's 200-step CartPole and Acrobot, Table 4.3.1's setting"""
 SEEDS = {"quick": (0,), "full": (0, 1, 2, 3, 4)}
 """5 seeds as Tables 4.2.1 and 4.3; the quick budget runs one"""
-DEPTH = 1
-"""executor steps (tree depth), as Tables 4.2.1 and 4.3.1"""
 CONFIDENCE = 0.95
 """level of the bootstrap intervals of the verdicts"""
 
@@ -71,20 +69,12 @@ def _runs(budget: str) -> list[RunSpec]:
         for column, (env_id, env_kwargs) in COLUMNS.items():
             protocol = column_protocol(column, budget)
             for seed in SEEDS[budget]:
-                params = {
-                    "agent": agent,
-                    "column": column,
-                    "env_id": env_id,
-                    "env_kwargs": env_kwargs,
-                    "seed": seed,
-                    "depth": DEPTH,
-                    "eval_episodes": protocol["eval_episodes"],
-                    "eval_greedy": protocol["eval_greedy"],
-                    "ppo": protocol["ppo"],
-                    "executor": executor,
-                    "executor_weights": None if executor is None else ("pretrained" if pretrained else "random"),
-                    "executor_sha256": pretrained_info(executor)["sha256"] if pretrained else None,
-                }
+                params = agent_run_params(
+                    agent, column, env_id, env_kwargs, seed, eval_episodes=protocol["eval_episodes"],
+                    ppo=protocol["ppo"], executor=executor,
+                    executor_sha256=pretrained_info(executor)["sha256"] if pretrained else None,
+                    eval_greedy=protocol["eval_greedy"],
+                    executor_weights=None if executor is None else ("pretrained" if pretrained else "random"))
                 runs.append(RunSpec("executor-ablation", run_id(agent, column, seed), params))
     return runs
 

@@ -235,7 +235,8 @@ SEPARATE_SEARCH = (
     ("ppo-separate", "CartPole-v1", {"updates_per_rollout": 5}, range(100, 110), 73.4),  # chosen: MAX_EPOCHS_PER_ROLLOUT
     ("ppo-separate", "Acrobot-v1", {}, range(100, 105), -87.6),  # already 5 epochs per rollout: unchanged
     ("ppo-separate", "Acrobot-v1", {"entropy_coef": 0.0, "minibatch_size": 64, "ppo_epochs": 10}, range(100, 105), -87.3),  # SB3's optimisation: no better
-    ("stable-baselines3-defaults", "Acrobot-v1", {}, range(100, 102), -292.4),  # 2 seeds (-84.7, -500.0): stopped for time
+    ("ppo-separate", "Acrobot-v1", {}, range(100, 110), -131.4),  # one seed of ten at -495.9, the rest -82 to -109
+    ("stable-baselines3-defaults", "Acrobot-v1", {}, range(100, 110), -232.5),  # results/benchmarks/ppo_separate_search_acrobot.json
 )
 """The search behind ``ppo-separate``'s hyperparameters (:data:`cnaplib.agents.separate.MAX_EPOCHS_PER_ROLLOUT`),
 on seeds that are not the reported ones, at the full budget: a record, measured once, of
@@ -243,8 +244,8 @@ on seeds that are not the reported ones, at the full budget: a record, measured 
 and 2-8 min per Acrobot run on the course's loaded 2-core machine). The one change kept is the
 smallest that makes ppo-separate no weaker than SB3 at its defaults on CartPole: 5 one-epoch updates
 on its one rollout instead of 100; entropy bonus and minibatch size made no difference there. On
-Acrobot the dissertation's setting already makes 5 passes per rollout and was kept, after it matched
-SB3 at its defaults on the search seeds. Whether it does on the reported seeds is for the
+Acrobot the dissertation's setting already makes 5 passes per rollout and was kept: on the ten search
+seeds it is ahead of SB3 at its defaults (-131.4 against -232.5). Whether it does on the reported seeds is for the
 ``ppo-reference`` report to show (``python -m cnaplib report ppo-reference --budget full``)."""
 
 EXPERIMENT = Experiment(

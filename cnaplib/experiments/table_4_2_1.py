@@ -55,6 +55,15 @@ def budget_overrides(budget: str, column: str) -> dict:
     return {}
 
 
+def agent_run_params(agent, column, env_id, env_kwargs, seed, *, eval_episodes, ppo, executor, executor_sha256,
+                     **extra) -> dict:
+    """The parameters of one agent's run on one column, as :func:`_execute` reads them (shared with
+    :mod:`cnaplib.experiments.executor_ablation`, whose ``extra`` keys say how it differs)."""
+    return {"agent": agent, "column": column, "env_id": env_id, "env_kwargs": env_kwargs, "seed": seed,
+            "depth": DEPTH, "eval_episodes": eval_episodes, "ppo": ppo, "executor": executor,
+            "executor_sha256": executor_sha256, **extra}
+
+
 def _runs(budget: str, seeds: tuple[int, ...] | None = None) -> list[RunSpec]:
     """The runs of ``budget`` (``seeds``: other seeds than the budget's, for ``more-seeds``)."""
     from ..agents import AGENTS
@@ -71,18 +80,8 @@ def _runs(budget: str, seeds: tuple[int, ...] | None = None) -> list[RunSpec]:
             if agent.endswith("-separate"):
                 config = separate_ppo_config(config)
             for seed in SEEDS[budget] if seeds is None else seeds:
-                params = {
-                    "agent": agent,
-                    "column": column,
-                    "env_id": env_id,
-                    "env_kwargs": env_kwargs,
-                    "seed": seed,
-                    "depth": DEPTH,
-                    "eval_episodes": EVAL_EPISODES[budget],
-                    "ppo": config.params(),
-                    "executor": executor,
-                    "executor_sha256": sha256,
-                }
+                params = agent_run_params(agent, column, env_id, env_kwargs, seed, eval_episodes=EVAL_EPISODES[budget],
+                                          ppo=config.params(), executor=executor, executor_sha256=sha256)
                 runs.append(RunSpec("table-4.2.1", seed_run_id(agent, column, seed), params))
     return runs
 
