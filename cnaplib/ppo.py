@@ -205,6 +205,8 @@ class EpisodeLog:
         self._return += rewards
         self._length += 1
         self.steps += self.n_envs
+        if not done.any():  # most steps: nothing to write down
+            return 0
         for i in np.flatnonzero(done):
             self.returns.append(float(self._return[i]))
             self.lengths.append(int(self._length[i]))

@@ -297,3 +297,28 @@ def test_a_batch_of_one_updates_the_statistics_exactly_as_numpy_would():
         fast.update(x)
         plain._merge(x.mean(axis=0), x.var(axis=0), 1)
     assert np.array_equal(fast.mean, plain.mean) and np.array_equal(fast.var, plain.var) and fast.count == plain.count
+
+
+@pytest.mark.parametrize("shape", [(), (5,)])
+def test_the_one_row_merge_is_the_general_merge_bit_for_bit(shape):
+    """``_merge_one`` drops a multiplication by 1 and an addition of 0: exact, so the same bits."""
+    fast, plain = RunningMeanStd(shape), RunningMeanStd(shape)
+    rng = np.random.default_rng(1)
+    for scale in (1e-3, 1.0, 1e4):
+        for _ in range(40):
+            x = rng.normal(size=shape) * scale
+            fast._merge_one(x)
+            plain._merge(x, np.zeros(shape), 1)
+            assert fast.mean.tobytes() == plain.mean.tobytes() and fast.var.tobytes() == plain.var.tobytes()
+            assert isinstance(fast.mean, np.ndarray) and fast.mean.shape == shape and fast.count == plain.count
+
+
+def test_the_in_place_clip_is_np_clip_bit_for_bit():
+    from cnaplib.envs.mujoco import _clip
+
+    x = np.array([-np.inf, -10.5, -10.0, -0.0, 0.0, 3.25, 10.0, 1e300, np.inf, np.nan])
+    for values in (x, x.reshape(2, 5), x[x != 1e300].astype(np.float32), np.float64(-11.0), np.array(12.0)):
+        expected = np.clip(values, -10.0, 10.0)
+        got = _clip(np.array(values, copy=True) if isinstance(values, np.ndarray) else values, 10.0)
+        assert np.asarray(got).tobytes() == np.asarray(expected).tobytes()
+        assert np.asarray(got).dtype == np.asarray(expected).dtype

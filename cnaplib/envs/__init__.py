@@ -49,6 +49,7 @@ from cnaplib.envs.mujoco import (  # registers cnaplib/DiscretisedSwimmer-v5 and
     RunningMeanStd,
     make_discretised_mujoco,
 )
+from cnaplib.envs.mujoco_vector import DiscretisedMujocoVectorEnv  # their BATCHED_ENVS entries
 
 __all__ = [
     "BIN_LAYOUTS",
@@ -63,6 +64,7 @@ __all__ = [
     "NormaliseVector",
     "RunningMeanStd",
     "make_discretised_mujoco",
+    "DiscretisedMujocoVectorEnv",
     "DISCRETISED_MCC_ID",
     "DiscretisedMountainCarContinuousVectorEnv",
     "make_discretised_mountain_car",

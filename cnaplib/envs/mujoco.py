@@ -105,6 +105,14 @@ def _as_float64(value) -> np.ndarray:
     return np.array(value, dtype=np.float64)
 
 
+def _clip(x: np.ndarray, bound: float) -> np.ndarray:
+    """``np.clip(x, -bound, bound)`` bit for bit (NaN and -0.0 included), in place where ``x`` is an
+    array: two ufuncs at half np.clip's cost, paid on every environment step."""
+    if not isinstance(x, np.ndarray) or x.ndim == 0:
+        return np.clip(x, -bound, bound)
+    return np.minimum(np.maximum(x, -bound, out=x), bound, out=x)
+
+
 class RunningMeanStd:
     """Running mean and (population) variance of arrays of shape ``shape``, as Stable-Baselines3's.
 
@@ -124,7 +132,7 @@ class RunningMeanStd:
         if batch.ndim != len(self.shape) + 1 or batch.shape[1:] != self.shape or batch.shape[0] == 0:
             raise ValueError(f"batch has shape {batch.shape}: must be (B, *{self.shape}) with B >= 1")
         if batch.shape[0] == 1:  # one environment: its mean is the row and its variance 0, exactly
-            self._merge(batch[0], np.zeros(self.shape), 1)  # what numpy's mean and var give, at a third of the cost
+            self._merge_one(batch[0])
         else:
             self._merge(batch.mean(axis=0), batch.var(axis=0), batch.shape[0])
 
@@ -135,6 +143,17 @@ class RunningMeanStd:
         self.mean = np.asarray(self.mean + delta * count / total)  # shape (): an array, not a scalar
         self.var = np.asarray(m2 / total)
         self.count = total
+
+    def _merge_one(self, x: np.ndarray) -> None:
+        """``_merge(x, 0, 1)`` bit for bit (multiplying by 1 and adding 0 are exact), at half the
+        cost: a PPO rollout on MuJoCo merges one observation and one return per step."""
+        total = self.count + 1
+        delta = x - self.mean
+        mean = self.mean + delta / total
+        var = (self.var * self.count + delta**2 * self.count / total) / total
+        if not self.shape:  # shape (): arithmetic gave numpy scalars; keep 0-d arrays
+            mean, var = np.asarray(mean), np.asarray(var)
+        self.mean, self.var, self.count = mean, var, total
 
     def state_dict(self) -> dict:
         """``{"mean", "var", "count"}`` as float64 tensors (loadable with ``weights_only=True``)."""
@@ -213,7 +232,7 @@ class Normaliser:
             self.returns = self.returns * self.gamma + reward
             self.ret_rms.update(self.returns)
         if self.norm_reward:
-            reward = np.clip(reward / np.sqrt(self.ret_rms.var + VAR_EPSILON), -self.clip, self.clip)
+            reward = _clip(reward / np.sqrt(self.ret_rms.var + VAR_EPSILON), self.clip)
         self.returns[done] = 0.0
         return reward
 
@@ -228,7 +247,7 @@ class Normaliser:
     def _normalise(self, obs: np.ndarray) -> np.ndarray:
         if not self.norm_obs:
             return obs.copy()
-        out = np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + VAR_EPSILON), -self.clip, self.clip)
+        out = _clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + VAR_EPSILON), self.clip)
         return out.astype(obs.dtype if obs.dtype.kind == "f" else np.float64, copy=False)  # the space's dtype
 
     def state_dict(self) -> dict:
@@ -294,8 +313,9 @@ class NormaliseVector(gym.vector.VectorWrapper):
     def step(self, actions):
         obs, reward, terminated, truncated, infos = self.env.step(actions)
         infos = dict(infos)
-        infos["raw_reward"], infos["_raw_reward"] = _as_float64(reward), np.ones(self.num_envs, bool)
-        scaled = self.normaliser.scale_reward(reward, np.logical_or(terminated, truncated))
+        raw = _as_float64(reward)
+        infos["raw_reward"], infos["_raw_reward"] = raw, np.ones(self.num_envs, bool)
+        scaled = self.normaliser.scale_reward(raw, terminated | truncated)
         obs = self.normaliser.normalise_obs(obs)
         if "final_obs" in infos:  # copies that ended this step: their last observation, unmerged
             final = infos["final_obs"].copy()  # an object array, None where no episode ended

@@ -51,7 +51,11 @@ def _source_runs(source: str, budget: str, seeds: tuple[int, ...]) -> list[RunSp
 def run_id(source: str, row: str, column: str, seed: int) -> str:
     """'table-4.2.1-xlvin-r-Acrobot-v1-seed5': the source's run id, prefixed with the source (two
     sources may share a cell's id)."""
-    return f"{source}-{seed_run_id(row, column, seed)}"
+    return _prefixed(source, seed_run_id(row, column, seed))
+
+
+def _prefixed(source: str, source_run_id: str) -> str:
+    return f"{source}-{source_run_id}"
 
 
 def _runs(budget: str) -> list[RunSpec]:
@@ -60,7 +64,7 @@ def _runs(budget: str) -> list[RunSpec]:
         wanted = {seed_run_id(row, column, seed) for row in rows for column in columns for seed in EXTRA_SEEDS[budget]}
         for spec in _source_runs(source, budget, EXTRA_SEEDS[budget]):
             if spec.run_id in wanted:
-                runs.append(RunSpec("more-seeds", f"{source}-{spec.run_id}", {**spec.params, "source": source}))
+                runs.append(RunSpec("more-seeds", _prefixed(source, spec.run_id), {**spec.params, "source": source}))
     return runs
 
 
@@ -68,7 +72,7 @@ def _execute(run: RunSpec) -> dict:
     """The source experiment's own execution of the same parameters."""
     params = dict(run.params)
     source = params.pop("source")
-    return get_experiment(source).execute(RunSpec(source, run.run_id[len(source) + 1:], params))
+    return get_experiment(source).execute(RunSpec(source, run.run_id[len(_prefixed(source, "")):], params))
 
 
 EXPERIMENT = Experiment(
