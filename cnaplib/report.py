@@ -76,6 +76,10 @@ class TableSpec:
     extends: str | None = None
     """the table whose cells this one extends with more seeds (``<table>-more-seeds``): the same
     runs and then more, so its claims are that table's, listed again as an extra"""
+    partial_cells: bool = False
+    """show a cell with whichever of its runs have finished, marked with their count, while a sweep
+    lands over several sessions (Table 4.4); :func:`cell_values`, and so :func:`intervals` and the
+    verdicts that read it, still take only cells with all their runs"""
 
     @property
     def experiments(self) -> tuple[str, ...]:
@@ -181,7 +185,7 @@ def _table_4_4() -> TableSpec:
     rows = tuple(dict.fromkeys(row for name in FIGURES for row in ROWS[name]))
     columns = tuple(env for envs in FIGURES.values() for env in envs)
     return TableSpec("table-4.4", tuple(FIGURES), rows, columns, ("final", "best-during-training"), _mujoco_runs,
-                     _per_seed, items="seeds", decimals=1)
+                     _per_seed, items="seeds", decimals=1, partial_cells=True)
 
 
 TABLES["table-4.4"] = _table_4_4()
@@ -317,7 +321,9 @@ def table(name: str, budget: str | None = None, results_dir: str | Path = RESULT
     for row in spec.rows:
         for column in spec.columns:
             run_ids = spec.cell_runs(row, column, budget)
-            have = all(r in results for r in run_ids)  # a cell is all its runs or nothing
+            if spec.partial_cells:  # the runs that have finished, however many
+                run_ids = [r for r in run_ids if r in results]
+            have = bool(run_ids) and all(r in results for r in run_ids)  # else a cell is all its runs or nothing
             for metric in spec.metrics:
                 if have:
                     values = spec.values([results[r] for r in run_ids], metric)
@@ -440,10 +446,13 @@ def side_by_side(df: pd.DataFrame) -> pd.DataFrame:
     rows = list(dict.fromkeys(df["row"]))
     published = set(df.loc[df["paper_mean"].notna(), "metric"])
     decimals = TABLES[name].decimals if name in TABLES else None
+    spec = TABLES.get(name)
     cells = {}
     for line in df.itertuples(index=False):
         d = _DECIMALS.get(line.metric, 2) if decimals is None else decimals
         text = _pm(line.ours_mean, line.ours_std, d, n=int(line.n))
+        if spec is not None and spec.partial_cells and 1 < line.n < len(spec.cell_runs(line.row, line.column, line.budget)):
+            text += f" (n = {int(line.n)})"  # a cell still filling: how many of its seeds have finished
         if line.metric in published:
             text += f" | {_pm(line.paper_mean, line.paper_std, d, exact=True)}"
         cells[(line.row, line.column, line.metric)] = text
@@ -510,6 +519,12 @@ def provenance(df: pd.DataFrame) -> str:
                 text += f"; {len(cells) - len(outside)} cells have no result yet ({commands})"
             if outside:
                 text += f"; {len(outside)} cells are not part of the {budget} budget"
+    if name in TABLES and TABLES[name].partial_cells:
+        filling = {(r, c) for r, c, n, b in df[["row", "column", "n", "budget"]].itertuples(index=False)
+                   if 0 < n < len(TABLES[name].cell_runs(r, c, b))}
+        if filling:
+            some = "1 cell has only some of its" if len(filling) == 1 else f"{len(filling)} cells have only some of their"
+            text += f"; {some} {items} so far (n shown; the intervals wait for all of them)"
     if "code" in df.attrs:
         text += "\n" + describe(df.attrs["code"], df.attrs.get("verification"), TABLES[name].experiments if name in TABLES else "")
     if name in PAPER_TABLES:

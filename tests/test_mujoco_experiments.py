@@ -12,6 +12,7 @@ from cnaplib import experiments, report
 from cnaplib.experiments import mujoco
 from cnaplib.figures import welch_interval
 from cnaplib.learning_curves import claim_verdicts, curve_data, save
+from cnaplib.paper import DISPLAY_NAMES
 from cnaplib.ppo import PPOConfig, Rollout, make_batch, ppo_loss
 
 
@@ -166,3 +167,25 @@ def test_claim_verdicts_on_made_up_seed_values(tmp_path):
     assert verdict["HumanoidStandup-v5"] == {"CNAP-R Manual-Gaussian > PPO Baseline": "not shown", "CNAP-R Reuse-Policy ≈ PPO Baseline": "consistent"}
     humanoid = claims.loc[("Humanoid-v5", "CNAP-R Manual-Gaussian > PPO Baseline")]
     assert humanoid["n"] == "5 / 5" and humanoid["low"] > 0 and 80 < humanoid["difference"] < 120
+
+
+def test_table_4_4_shows_cells_still_filling_but_judges_only_complete_ones(tmp_path):
+    """Two of a cell's five seeds: table-4.4 shows their mean with n = 2; cell_values leaves it out."""
+    from cnaplib.experiments.store import result_path, write_result
+
+    finals = {0: 100.0, 1: 110.0}
+    for run in experiments.runs_of("figure-4.4.2", "full"):
+        p = run.params
+        if p["row"] == "ppo" and p["seed"] in finals:
+            record = {"spec": run.to_dict(), "final": finals[p["seed"]], "best-during-training": finals[p["seed"]] + 1,
+                      "curve": {"steps": [2048], "mean_return": [1.0]}, "train": {"episode_returns": [1.0]}}
+            write_result(result_path("figure-4.4.2", "full", run.run_id, tmp_path), record)
+    df = report.table("table-4.4", "full", tmp_path).set_index(["row", "column", "metric"])
+    cell = df.loc[("ppo", "Swimmer-v5", "final")]
+    assert cell.n == 2 and cell.ours_mean == 105.0 and cell.ours_std == 5.0
+    assert df.n.drop(("ppo", "Swimmer-v5", "final")).drop(("ppo", "Swimmer-v5", "best-during-training")).eq(0).all()
+    shown = report.side_by_side(report.table("table-4.4", "full", tmp_path))
+    assert shown.loc[DISPLAY_NAMES["ppo"], "Swimmer-v5 final"] == "105.0 ± 5.0 (n = 2)"
+    assert "1 cell has only some of its seeds so far" in report.provenance(report.table("table-4.4", "full", tmp_path))
+    assert report.cell_values("table-4.4", "full", tmp_path) == {}  # no interval on two of five seeds
+    assert report.intervals("table-4.4", "full", tmp_path, reps=50).mean_ci_low.isna().all()
