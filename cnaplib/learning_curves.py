@@ -73,23 +73,30 @@ def draw(data: dict[str, pd.DataFrame]):
     fig, axes = plt.subplots(1, len(envs), figsize=(6.5 * len(envs), 4.2), squeeze=False)
     rows = list(dict.fromkeys(summary.row))
     colours = {row: f"C{i % 10}" for i, row in enumerate(rows)}
+    lines, seeds = {}, {}  # one legend for the figure: a row's line, and its seeds in each panel
     for ax, env in zip(axes[0], envs):
         for row in rows:
             mine = curves[(curves.env == env) & (curves.row == row)]
             if mine.empty:
                 continue
             by_step = mine.groupby("steps").mean_return.agg(["mean", "std", "count"]).fillna(0.0)
-            n = int(mine.seed.nunique())
+            seeds[(row, env)] = int(mine.seed.nunique())
             ls = "--" if row.endswith("-untrained") or row in ("uniform", "sb3-ppo") else "-"
             marker = "o" if len(by_step) < 5 else None  # a curve of a point or two (the quick budget) stays visible
-            ax.plot(by_step.index, by_step["mean"], ls, marker=marker, color=colours[row], lw=1.4,
-                    label=f"{DISPLAY_NAMES.get(row, row)} ({n})")
+            (lines[row],) = ax.plot(by_step.index, by_step["mean"], ls, marker=marker, color=colours[row], lw=1.4)
             ax.fill_between(by_step.index, by_step["mean"] - by_step["std"], by_step["mean"] + by_step["std"],
                             color=colours[row], alpha=0.15, lw=0)
         ax.set(title=env, xlabel="environment steps", ylabel="mean return, last 100 training episodes")
-        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
+        if not any(env == e for _, e in seeds):  # a task whose runs have not landed yet
+            ax.text(0.5, 0.5, "no runs yet", transform=ax.transAxes, ha="center", va="center", color="0.4")
+            ax.set(xticks=[], yticks=[])
+        else:
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
         ax.grid(alpha=0.3)
-    axes[0][-1].legend(title="row (seeds)", loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+    labels = [f"{DISPLAY_NAMES.get(row, row)} ({' | '.join(str(seeds.get((row, env), 0)) for env in envs)})"
+              for row in lines]
+    axes[0][-1].legend(list(lines.values()), labels, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8,
+                       title="row (seeds)" if len(envs) == 1 else f"row (seeds: {' | '.join(envs)})")
     budget = summary.attrs.get("budget", "?")
     fig.suptitle(f"{data['summary'].attrs.get('figure', '').replace('figure-', 'Figure ')}: learning curves "
                  f"({budget} budget; line: mean over seeds, band: ± one std)", fontsize=10)

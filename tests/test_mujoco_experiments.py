@@ -189,3 +189,25 @@ def test_table_4_4_shows_cells_still_filling_but_judges_only_complete_ones(tmp_p
     assert "1 cell has only some of its seeds so far" in report.provenance(report.table("table-4.4", "full", tmp_path))
     assert report.cell_values("table-4.4", "full", tmp_path) == {}  # no interval on two of five seeds
     assert report.intervals("table-4.4", "full", tmp_path, reps=50).mean_ci_low.isna().all()
+
+
+def test_the_curves_figure_names_empty_panels_and_counts_seeds_per_panel(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from cnaplib.experiments.store import result_path, write_result
+    from cnaplib.learning_curves import draw
+
+    for run in experiments.runs_of("figure-4.4.4", "full"):
+        p = run.params
+        if p["row"] == "ppo" and p["env"] == "Humanoid-v5" and p["seed"] < 2:
+            record = {"spec": run.to_dict(), "final": 1.0, "best-during-training": 1.0,
+                      "curve": {"steps": [2048, 4096], "mean_return": [1.0, 2.0]},
+                      "train": {"episode_returns": [1.0], "episode_end_steps": [2048], "total_steps": 4096}}
+            write_result(result_path("figure-4.4.4", "full", run.run_id, tmp_path), record)
+    fig = draw(curve_data("figure-4.4.4", "full", tmp_path))
+    humanoid, standup = fig.axes[:2]
+    assert [t.get_text() for t in standup.texts] == ["no runs yet"] and not humanoid.texts
+    legend = fig.axes[1].get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == [f"{DISPLAY_NAMES['ppo']} (2 | 0)"]
+    assert "Humanoid-v5 | HumanoidStandup-v5" in legend.get_title().get_text()
