@@ -75,8 +75,9 @@ def draw(data: dict[str, pd.DataFrame]):
     colours = {row: f"C{i % 10}" for i, row in enumerate(rows)}
     lines, seeds = {}, {}  # one legend for the figure: a row's line, and its seeds in each panel
     for ax, env in zip(axes[0], envs):
+        mine_env = curves[curves.env == env]
         for row in rows:
-            mine = curves[(curves.env == env) & (curves.row == row)]
+            mine = mine_env[mine_env.row == row]
             if mine.empty:
                 continue
             by_step = mine.groupby("steps").mean_return.agg(["mean", "std", "count"]).fillna(0.0)
@@ -87,7 +88,7 @@ def draw(data: dict[str, pd.DataFrame]):
             ax.fill_between(by_step.index, by_step["mean"] - by_step["std"], by_step["mean"] + by_step["std"],
                             color=colours[row], alpha=0.15, lw=0)
         ax.set(title=env, xlabel="environment steps", ylabel="mean return, last 100 training episodes")
-        if not any(env == e for _, e in seeds):  # a task whose runs have not landed yet
+        if mine_env.empty:  # a task whose runs have not landed yet
             ax.text(0.5, 0.5, "no runs yet", transform=ax.transAxes, ha="center", va="center", color="0.4")
             ax.set(xticks=[], yticks=[])
         else:
