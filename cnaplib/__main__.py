@@ -3,7 +3,8 @@
   reproduce NAME       run the runs of an experiment that have no result yet, one JSON file each
   verify NAME          rerun a sample of stored runs at the current code and compare bit for bit
   report NAME          print a table (or draw a figure) beside the dissertation's numbers;
-                       --intervals adds IQMs and bootstrap intervals; `report verdicts`: every claim judged
+                       --intervals adds IQMs and bootstrap intervals; `report verdicts`: every claim judged;
+                       `report progress`: how far each sweep has come and how long the rest would take
   train-executor NAME  retrain a shipped pretrained executor
 
 The parser is built from light modules only, so --help answers at once; torch and pandas are
@@ -28,6 +29,8 @@ REPORTS = list(dict.fromkeys(name for outputs in OUTPUTS.values() for name in ou
 """every table and figure, in the experiments' order"""
 VERDICTS = "verdicts"
 """`report verdicts`: one line per claim of the dissertation's chapter 4 (cnaplib.verdicts)"""
+PROGRESS = "progress"
+"""`report progress`: runs declared, finished and running per experiment and setting (cnaplib.report.progress)"""
 
 
 def _train_executor(args) -> int:
@@ -193,6 +196,8 @@ def _report(args) -> int:
     _check_results_dir(args)
     if args.name == VERDICTS:
         return _report_verdicts(args)
+    if args.name == PROGRESS:
+        return _report_progress(args)
     if args.name in OUTPUTS and args.name not in REPORTS:
         tables = OUTPUTS[args.name]
         print(f"{args.name} is an experiment; it feeds {', '.join(tables)}. Each in turn:\n")
@@ -214,6 +219,19 @@ def _report_verdicts(args) -> int:
         df[CSV_COLUMNS].to_csv(sys.stdout, index=False, float_format="%.6g")
     else:
         print(format_verdicts(df))
+    return 0
+
+
+def _report_progress(args) -> int:
+    from .report import PROGRESS_COLUMNS, format_progress, progress
+
+    if args.intervals:
+        args.parser.error("--intervals is for a table; 'report progress' counts runs")
+    df = progress(args.budget or "full", args.results_dir)
+    if args.csv:
+        df[PROGRESS_COLUMNS].to_csv(sys.stdout, index=False, float_format="%.6g")
+    else:
+        print(format_progress(df))
     return 0
 
 
@@ -289,10 +307,12 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_verify, parser=p)
 
     p = sub.add_parser("report", help="print a table, or draw a figure: ours beside the dissertation's numbers")
-    p.add_argument("name", choices=[*REPORTS, *(n for n in EXPERIMENTS if n not in REPORTS), VERDICTS],
+    p.add_argument("name", choices=[*REPORTS, *(n for n in EXPERIMENTS if n not in REPORTS), VERDICTS, PROGRESS],
                    help="a table or figure (a figure is also written as PNG files), or an experiment: all it feeds; "
-                        "or verdicts: every claim of chapter 4 with its interval and verdict. One of: %(choices)s")
-    p.add_argument("--budget", choices=BUDGETS, default=None, help="quick or full (default: full where all its results exist, else quick)")
+                        "or verdicts: every claim of chapter 4 with its interval and verdict; or progress: runs finished, "
+                        "running and left per experiment and setting, with the time the rest would take. One of: %(choices)s")
+    p.add_argument("--budget", choices=BUDGETS, default=None,
+                   help="quick or full (default: full where all its results exist, else quick; for progress, full)")
     p.add_argument("--results-dir", default=str(RESULTS_DIR), help=results_help)
     p.add_argument("--csv", action="store_true", help="print the table as CSV (one line per cell); a figure's numbers as CSV")
     p.add_argument("--intervals", action="store_true",

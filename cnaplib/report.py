@@ -14,6 +14,8 @@ result files written by :func:`cnaplib.experiments.reproduce`; a cell with no re
 from __future__ import annotations
 
 import math
+import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -22,7 +24,8 @@ import numpy as np
 import pandas as pd
 
 from .code_report import code_summary, describe, latest_verification
-from .experiments import RESULTS_DIR, check_budget, get_experiment, load_results, runs_of
+from .experiments import EXPERIMENTS, RESULTS_DIR, check_budget, get_experiment, load_results, result_path, runs_of, source_fingerprint
+from .experiments.store import owner_of
 from .paper import DISPLAY_NAMES, PAPER
 from .paper import TABLES as PAPER_TABLES
 
@@ -532,5 +535,93 @@ def provenance(df: pd.DataFrame) -> str:
     return text
 
 
-__all__ = ["COLUMNS", "INTERVAL_COLUMNS", "TABLES", "TableSpec", "available_budget", "cell_values", "format_intervals",
-           "format_table", "get_table", "intervals", "provenance", "show", "side_by_side", "table"]
+PROGRESS_COLUMNS = ["experiment", "setting", "runs", "done", "running", "current_code", "run_seconds", "mean_run_seconds", "left_seconds"]
+"""one line per setting (a run id without its seed) of :func:`progress`"""
+
+
+def _alive(pid: int | None) -> bool:
+    if pid is None:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def progress(budget: str = "full", results_dir: str | Path = RESULTS_DIR, names=None) -> pd.DataFrame:
+    """How far each experiment's sweep has come: per setting, the runs declared, finished, running
+    now (a lock whose process is alive) and made by the current code, the run time the finished
+    ones took, and the time the rest would take at their setting's mean (NaN for a setting with
+    no finished run to time it by). Times are as the runs took them, beside whatever else ran.
+    ``attrs['verified']``: experiment -> (identical, sampled) of its verifications at the current code."""
+    check_budget(budget)
+    current, rows, verified = source_fingerprint(), [], {}
+    for name in names or EXPERIMENTS:
+        results = load_results(name, budget, results_dir)
+        check = latest_verification(name, budget, Path(results_dir))
+        if check is not None:
+            verified[name] = (sum(bool(o.get("identical")) for o in check["outcomes"]), len(check["outcomes"]))
+        settings: dict[str, list[str]] = {}
+        for run in runs_of(name, budget):
+            settings.setdefault(re.sub(r"-seed\d+", "", run.run_id), []).append(run.run_id)
+        for setting, ids in settings.items():
+            done = [results[i] for i in ids if i in results]
+            seconds = [float(r.get("wall_seconds", math.nan)) for r in done]
+            running = sum(_alive(owner_of(result_path(name, budget, i, results_dir))) for i in ids if i not in results)
+            mean = float(np.mean(seconds)) if seconds else math.nan
+            rows.append({"experiment": name, "setting": setting, "runs": len(ids), "done": len(done), "running": running,
+                         "current_code": sum(r.get("code", {}).get("fingerprint") == current for r in done),
+                         "run_seconds": float(np.sum(seconds)), "mean_run_seconds": mean,
+                         "left_seconds": (len(ids) - len(done)) * mean if len(done) < len(ids) else 0.0})
+    df = pd.DataFrame(rows, columns=PROGRESS_COLUMNS)
+    df.attrs.update(budget=budget, results_dir=str(results_dir), verified=verified)
+    return df
+
+
+def _duration(seconds: float) -> str:
+    if math.isnan(seconds):
+        return "?"
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
+def format_progress(df: pd.DataFrame) -> str:
+    """One line per experiment that has begun, then the settings of each that is not finished."""
+    started = df.groupby("experiment", sort=False)[["done", "running"]].sum().sum(axis=1) > 0
+    lines = [f"progress of the {df.attrs.get('budget', '')} budget in {df.attrs.get('results_dir', '')}",
+             f"{'experiment':<22} {'runs':>5} {'done':>5} {'running':>7} {'by current code':>15} {'verified':>8} {'run time':>9}  left"]
+    for name, g in df.groupby("experiment", sort=False):
+        if not started[name]:
+            continue
+        left = g["left_seconds"]
+        untimed = int((g["runs"] - g["done"])[left.isna()].sum())
+        text = "-" if g["done"].sum() == g["runs"].sum() else _duration(left.sum(skipna=True))
+        if untimed:
+            text += f" + {untimed} runs of settings not timed yet"
+        same, sampled = df.attrs.get("verified", {}).get(name, (0, 0))
+        lines.append(f"{name:<22} {g['runs'].sum():>5} {g['done'].sum():>5} {g['running'].sum():>7} "
+                     f"{g['current_code'].sum():>15} {f'{same}/{sampled}' if sampled else '-':>8} "
+                     f"{_duration(g['run_seconds'].sum()):>9}  {text}")
+    for name, g in df[df["done"] < df["runs"]].groupby("experiment", sort=False):
+        if not started[name]:
+            continue
+        width = max(len(x) for x in g["setting"])
+        lines += ["", f"{name}: {'setting':<{width}} {'done':>5} {'running':>7} {'a run':>7}  left"]
+        for r in g.itertuples(index=False):
+            lines.append(f"{'':<{len(name) + 2}}{r.setting:<{width}} {f'{r.done}/{r.runs}':>5} {r.running:>7} "
+                         f"{_duration(r.mean_run_seconds):>7}  {_duration(r.left_seconds)}")
+    idle = [name for name in started.index if not started[name]]
+    if idle:
+        lines += ["", f"no result yet and none running: {', '.join(idle)}"]
+    lines.append("\nverified: sampled runs rerun at the current code that came out identical bit for bit "
+                 "(python -m cnaplib verify NAME); times are as the stored runs took them, beside whatever else ran then; "
+                 "'left' is the unfinished runs at their setting's mean, '?' where none has finished")
+    return "\n".join(lines)
+
+
+__all__ = ["COLUMNS", "INTERVAL_COLUMNS", "PROGRESS_COLUMNS", "TABLES", "TableSpec", "available_budget", "cell_values", "format_intervals",
+           "format_progress", "format_table", "get_table", "intervals", "progress", "provenance", "show", "side_by_side", "table"]
