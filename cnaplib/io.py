@@ -52,7 +52,8 @@ def read_json(path: str | os.PathLike):
         return json.load(f)
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this PID runs now (someone else's counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -75,7 +76,7 @@ def clean_orphans(folder: str | os.PathLike) -> list[Path]:
     for path in folder.glob(".*.tmp"):
         match = _TMP.match(path.name)
         pid = int(match.group(1)) if match else None
-        if pid is None or pid == os.getpid() or not _alive(pid):
+        if pid is None or pid == os.getpid() or not pid_alive(pid):
             path.unlink(missing_ok=True)
             removed.append(path)
     return removed

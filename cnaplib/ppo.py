@@ -20,6 +20,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -27,6 +28,7 @@ from gymnasium.vector import AutoresetMode
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from cnaplib import checkpoints
 from cnaplib.threads import torch_threads  # noqa: F401  (also cnaplib.ppo.torch_threads)
 from cnaplib.envs import BATCHED_ENVS, has_vector_entry_point, make_env, make_vector_env, max_episode_steps
 
@@ -618,6 +620,26 @@ class TrainingRun:
         self.eval_means.append(self.timed_evaluation(agent, episodes, seed=self.eval_seed, greedy=greedy))
         self.eval_steps.append(self.log.steps)
 
+    def checkpoint(self, agent, rollouts_done: int, identity: dict) -> dict:
+        """Everything the rest of the run depends on, after ``rollouts_done`` rollouts and their updates."""
+        return {"identity": identity, "rollouts_done": rollouts_done, "agent": checkpoints.agent_state(agent),
+                "optimizer": self.optimizer.state_dict(), "generator": self.generator.get_state(),
+                "rng": checkpoints.global_rng_state(), "envs": self.envs.get_state(), "obs": self.obs,
+                "log": self.log, "losses": self.losses, "eval_means": self.eval_means, "eval_steps": self.eval_steps,
+                "eval_time": self.eval_time, "elapsed": time.perf_counter() - self.start_time}
+
+    def resume(self, agent, payload: dict) -> int:
+        """Continue from :meth:`checkpoint`'s payload; returns the rollouts already done."""
+        checkpoints.load_agent_state(agent, payload["agent"])
+        self.optimizer.load_state_dict(payload["optimizer"])
+        self.generator.set_state(payload["generator"])
+        self.envs.set_state(payload["envs"])
+        self.obs, self.log = payload["obs"], payload["log"]
+        self.losses, self.eval_means, self.eval_steps = payload["losses"], payload["eval_means"], payload["eval_steps"]
+        self.eval_time, self.start_time = payload["eval_time"], time.perf_counter() - payload["elapsed"]
+        checkpoints.set_global_rng_state(payload["rng"])  # last: nothing above draws from it
+        return int(payload["rollouts_done"])
+
     def finish(self, agent, episodes, *, greedy) -> TrainResult:
         """Evaluate the final policy on fresh test episodes and return everything measured."""
         final = self.timed_evaluation(agent, episodes, seed=self.test_seed, greedy=greedy)
@@ -630,7 +652,8 @@ class TrainingRun:
 
 
 def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, eval_episodes=100,
-          eval_greedy=True, progress=True, env_kwargs=None, threads=1, normaliser=None) -> TrainResult:
+          eval_greedy=True, progress=True, env_kwargs=None, threads=1, normaliser=None,
+          checkpoint: str | Path | None = None, checkpoint_every_s: float = checkpoints.DEFAULT_EVERY_S) -> TrainResult:
     """Train ``agent`` with PPO on ``env_id`` within ``config``'s budget.
 
     Evaluations (after each update with ``eval_every_update``, and of the final policy) act with
@@ -642,14 +665,31 @@ def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, ev
     ``normaliser``: with ``config.normalise``, the ``cnaplib.envs.Normaliser`` the training
     environments update (pass one to keep its statistics with the agent; default: a fresh one);
     evaluations see observations through it, frozen.
+    ``checkpoint``: a file to write the run's state to between rollouts, at most every
+    ``checkpoint_every_s`` seconds, and to continue from if it holds this run's state
+    (:mod:`cnaplib.checkpoints`: the same result bit for bit); removed when the run finishes.
+    Needs environments that can save their state (the discretised MuJoCo tasks).
     """
     run = TrainingRun.start(agent, env_id, config, seed=seed, env_kwargs=env_kwargs, normaliser=normaliser)
+    first = 0
+    if checkpoint is not None:
+        checkpoint, every = Path(checkpoint), checkpoints.Every(checkpoint_every_s)
+        if not hasattr(run.envs, "get_state"):
+            run.envs.close()
+            raise ValueError(f"checkpoint={str(checkpoint)!r}: the environments of {env_id!r} cannot save their state; "
+                             "train without a checkpoint (it needs environments with get_state and set_state, as the "
+                             "discretised MuJoCo tasks have)")
+        identity = checkpoints.identity(agent, env_id, run.env_kwargs, config.params(), seed)
+        payload = checkpoints.load(checkpoint, identity)
+        if payload is not None:
+            first = run.resume(agent, payload)
     log, losses, eval_means = run.log, run.losses, run.eval_means
     on_rollout = getattr(agent, "on_rollout", None)
     n_updates = config.n_rollouts * config.updates_per_rollout
-    bar = tqdm(total=n_updates, desc=f"PPO {env_id} seed {seed}", disable=not progress)
+    bar = tqdm(total=n_updates, initial=first * config.updates_per_rollout, desc=f"PPO {env_id} seed {seed}",
+               disable=not progress)
     with torch_threads(threads):
-        for _ in range(config.n_rollouts):
+        for i in range(first, config.n_rollouts):
             rollout, run.obs = collect_rollout(agent, run.envs, run.obs, log, steps=config.steps_per_rollout,
                                                episodes=config.episodes_per_rollout)
             batch = make_batch(rollout, config)
@@ -665,6 +705,11 @@ def train(agent, env_id, config: PPOConfig, *, seed, eval_every_update=False, ev
                 bar.set_postfix(train=f"{recent:.1f}",
                                 eval=f"{eval_means[-1]:.1f}" if eval_means else "-")
                 bar.update()
+            if checkpoint is not None and i + 1 < config.n_rollouts and every.due():
+                checkpoints.save(checkpoint, run.checkpoint(agent, i + 1, identity))
         bar.close()
         run.envs.close()
-        return run.finish(agent, eval_episodes, greedy=eval_greedy)
+        result = run.finish(agent, eval_episodes, greedy=eval_greedy)
+    if checkpoint is not None:
+        checkpoint.unlink(missing_ok=True)
+    return result

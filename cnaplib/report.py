@@ -14,7 +14,6 @@ result files written by :func:`cnaplib.experiments.reproduce`; a cell with no re
 from __future__ import annotations
 
 import math
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +25,7 @@ import pandas as pd
 from .code_report import code_summary, describe, latest_verification
 from .experiments import EXPERIMENTS, RESULTS_DIR, check_budget, get_experiment, load_results, result_path, runs_of, source_fingerprint
 from .experiments.store import owner_of
+from .io import pid_alive
 from .paper import DISPLAY_NAMES, PAPER
 from .paper import TABLES as PAPER_TABLES
 
@@ -539,18 +539,6 @@ PROGRESS_COLUMNS = ["experiment", "setting", "runs", "done", "running", "current
 """one line per setting (a run id without its seed) of :func:`progress`"""
 
 
-def _alive(pid: int | None) -> bool:
-    if pid is None:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's live process
-        return True
-    return True
-
-
 def progress(budget: str = "full", results_dir: str | Path = RESULTS_DIR, names=None) -> pd.DataFrame:
     """How far each experiment's sweep has come: per setting, the runs declared, finished, running
     now (a lock whose process is alive) and made by the current code, the run time the finished
@@ -570,7 +558,8 @@ def progress(budget: str = "full", results_dir: str | Path = RESULTS_DIR, names=
         for setting, ids in settings.items():
             done = [results[i] for i in ids if i in results]
             seconds = [float(r.get("wall_seconds", math.nan)) for r in done]
-            running = sum(_alive(owner_of(result_path(name, budget, i, results_dir))) for i in ids if i not in results)
+            owners = [owner_of(result_path(name, budget, i, results_dir)) for i in ids if i not in results]
+            running = sum(pid is not None and pid_alive(pid) for pid in owners)
             mean = float(np.mean(seconds)) if seconds else math.nan
             rows.append({"experiment": name, "setting": setting, "runs": len(ids), "done": len(done), "running": running,
                          "current_code": sum(r.get("code", {}).get("fingerprint") == current for r in done),

@@ -310,6 +310,17 @@ class NormaliseVector(gym.vector.VectorWrapper):
         self.normaliser.reset_returns((options or {}).get("reset_mask"))  # partial reset: those copies
         return self.normaliser.normalise_obs(obs), infos
 
+    def get_state(self) -> dict:
+        """The wrapped env's state (its ``get_state``), the normaliser's statistics and its running
+        returns: what a run continued elsewhere needs (:meth:`set_state`)."""
+        return {"env": self.env.get_state(), "normaliser": self.normaliser.state_dict(),
+                "returns": self.normaliser.returns.copy()}
+
+    def set_state(self, state: dict) -> None:
+        self.env.set_state(state["env"])
+        self.normaliser.load_state_dict(state["normaliser"])
+        self.normaliser.returns = state["returns"].copy()
+
     def step(self, actions):
         obs, reward, terminated, truncated, infos = self.env.step(actions)
         infos = dict(infos)

@@ -19,8 +19,10 @@ and PPO trains and evaluates through it.
 from __future__ import annotations
 
 import functools
+import pickle
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
@@ -98,6 +100,23 @@ class DiscretisedMujocoVectorEnv(gym.vector.VectorEnv):
                 final[i], obs[i], self._steps[i] = obs[i], env.reset()[0], 0
         infos = {} if final is None else {"final_obs": final, "_final_obs": terminated | truncated}
         return np.stack(obs), reward, terminated, truncated, infos
+
+    def get_state(self) -> dict:
+        """Everything the next steps depend on, to continue a run elsewhere (:meth:`set_state`):
+        each copy's whole ``MjData`` (the solver's warm start included: positions and velocities
+        alone would not give the same next step), its reset generator and its step counter."""
+        return {"data": [pickle.dumps(env.data) for env in self._envs],
+                "np_random": [env.np_random.bit_generator.state for env in self._envs],
+                "steps": self._steps.copy(), "ended": self._ended.copy()}
+
+    def set_state(self, state: dict) -> None:
+        """Continue from :meth:`get_state` of a vector env of the same task and size."""
+        if len(state["data"]) != self.num_envs:
+            raise ValueError(f"state is of {len(state['data'])} copies: this env has num_envs={self.num_envs}")
+        for env, data, rng in zip(self._envs, state["data"], state["np_random"]):
+            mujoco.mj_copyData(env.data, env.model, pickle.loads(data))
+            env.np_random.bit_generator.state = rng
+        self._steps[:], self._ended[:] = state["steps"], state["ended"]
 
     def close(self, **kwargs):
         for env in self._envs:

@@ -29,6 +29,7 @@ import signal
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Iterable, Iterator
 
 from ..devices import DEVICE_ENV, current_device, resolve_device
@@ -96,13 +97,17 @@ def _worker_fingerprint() -> str:
     return source_fingerprint()
 
 
-def execute_run(run: RunSpec) -> dict:
+def execute_run(run: RunSpec, checkpoint: Path | None = None) -> dict:
     """Execute one run where this is called (a worker): its result, wall time, environment, code.
 
-    Only plain data goes back, so a worker needs no access to the driver's results folder.
+    Only plain data goes back, so a worker needs no access to the driver's results folder; a
+    ``checkpoint`` path (:mod:`cnaplib.checkpoints`) is given only where it shares that folder.
     """
+    from ..checkpoints import checkpoint_at  # imports torch: not at the top, where --help reads this module
+
     start = time.perf_counter()
-    result = get_experiment(run.experiment).execute(run)
+    with checkpoint_at(checkpoint):
+        result = get_experiment(run.experiment).execute(run)
     seconds = time.perf_counter() - start
     return {"result": result, "seconds": seconds, "environment": run_environment(), "fingerprint": _worker_fingerprint()}
 
@@ -142,6 +147,16 @@ class Backend:
     """how the runs execute, for people: 'serial', '2 local workers', ..."""
     device = "cpu"
     """the resolved device the runs use"""
+    checkpoint_dir: Path | None = None
+    """where runs that can checkpoint (:mod:`cnaplib.checkpoints`) write ``<run_id>.ckpt``; set by
+    the runner for the backends that execute on this machine (None: no checkpoints)"""
+    local = True
+    """whether runs execute on this machine, with the results folder at hand"""
+
+    def checkpoint_of(self, run: RunSpec) -> Path | None:
+        from ..checkpoints import CHECKPOINT_SUFFIX
+
+        return None if self.checkpoint_dir is None else self.checkpoint_dir / f"{run.run_id}{CHECKPOINT_SUFFIX}"
 
     def __enter__(self):
         return self
@@ -166,9 +181,12 @@ class Serial(Backend):
         self.device = resolve_device(device)
 
     def execute(self, runs):
+        from ..checkpoints import checkpoint_at
+
         for run in runs:
             start = time.perf_counter()
-            result = get_experiment(run.experiment).execute(run)
+            with checkpoint_at(self.checkpoint_of(run)):
+                result = get_experiment(run.experiment).execute(run)
             yield Finished(run, result, time.perf_counter() - start, run_environment(), None)
 
 
@@ -233,7 +251,7 @@ class LocalPool(_Windowed):
             jobs, mp_context=context, initializer=_prepare_worker, initargs=(self.device, True))
 
     def _submit(self, run):
-        return self._pool.submit(execute_run, run)
+        return self._pool.submit(execute_run, run, self.checkpoint_of(run))
 
     def _wait(self, handles):
         done, _ = concurrent.futures.wait(handles, return_when=concurrent.futures.FIRST_COMPLETED)
@@ -305,6 +323,8 @@ class RayCluster(_Windowed):
     it. At most ``jobs`` runs are in flight (default: one per CPU of the cluster, or per GPU on
     cuda), so claims are taken only as the cluster can start runs.
     """
+
+    local = False  # its runs execute on other machines: no checkpoints
 
     def __init__(self, address: str, jobs: int | None, device: str):
         super().__init__()

@@ -219,6 +219,7 @@ def _execute(run: RunSpec) -> dict:
 
 
 def _execute_ours(p: dict) -> dict:
+    from .. import checkpoints
     from ..envs import Normaliser
     from ..ppo import PPOConfig, train
 
@@ -229,13 +230,15 @@ def _execute_ours(p: dict) -> dict:
     normaliser = Normaliser((agent.obs_dim,), config.n_envs, config.gamma)
     start = time.perf_counter()
     result = train(agent, env_id, config, seed=p["seed"], eval_episodes=p["eval_episodes"], eval_greedy=True,
-                   progress=False, env_kwargs=env_kwargs, normaliser=normaliser)
+                   progress=False, env_kwargs=env_kwargs, normaliser=normaliser, checkpoint=checkpoints.current())
     extra = {"n_parameters": sum(q.numel() for q in agent.parameters() if q.requires_grad),
              "eval_seconds": result.eval_time_s}
     if p["save_agent"]:
         extra["saved_agent"] = {"agent": encode_tensors(agent.state_dict()), "normaliser": encode_tensors(normaliser.state_dict())}
+    # this process's time, or, for a run resumed from a checkpoint, its training time over every process
+    seconds = max(time.perf_counter() - start, result.wall_time_s)
     return _record(result.episode_returns, result.episode_end_steps, result.total_steps,
-                   config.steps_per_rollout * config.n_envs, result.final, time.perf_counter() - start, extra)
+                   config.steps_per_rollout * config.n_envs, result.final, seconds, extra)
 
 
 def _execute_sb3(p: dict) -> dict:

@@ -150,6 +150,8 @@ def reproduce(
         try:
             with make_backend(jobs, ray, device) as backend, device_environment(backend.device):
                 summary.backend, summary.startup_seconds = backend.description, time.perf_counter() - start
+                if backend.local:  # long runs checkpoint beside their result and resume from it
+                    backend.checkpoint_dir = summary.directory
                 for done in backend.execute(to_execute()):
                     run = done.run
                     if done.fingerprint is not None and done.fingerprint != code["fingerprint"]:
