@@ -24,6 +24,7 @@ import pandas as pd
 
 from .code_report import code_summary, describe, latest_verification
 from .experiments import EXPERIMENTS, RESULTS_DIR, check_budget, get_experiment, load_results, result_path, runs_of, source_fingerprint
+from .checkpoints import CHECKPOINT_SUFFIX
 from .experiments.store import owner_of
 from .io import pid_alive
 from .paper import DISPLAY_NAMES, PAPER
@@ -535,13 +536,15 @@ def provenance(df: pd.DataFrame) -> str:
     return text
 
 
-PROGRESS_COLUMNS = ["experiment", "setting", "runs", "done", "running", "current_code", "run_seconds", "mean_run_seconds", "left_seconds"]
+PROGRESS_COLUMNS = ["experiment", "setting", "runs", "done", "running", "resumable", "current_code", "run_seconds",
+                    "mean_run_seconds", "left_seconds"]
 """one line per setting (a run id without its seed) of :func:`progress`"""
 
 
 def progress(budget: str = "full", results_dir: str | Path = RESULTS_DIR, names=None) -> pd.DataFrame:
     """How far each experiment's sweep has come: per setting, the runs declared, finished, running
-    now (a lock whose process is alive) and made by the current code, the run time the finished
+    now (a lock whose process is alive), stopped with a checkpoint to resume from
+    (:mod:`cnaplib.checkpoints`) and made by the current code, the run time the finished
     ones took, and the time the rest would take at their setting's mean (NaN for a setting with
     no finished run to time it by). Times are as the runs took them, beside whatever else ran.
     ``attrs['verified']``: experiment -> (identical, sampled) of its verifications at the current code."""
@@ -558,10 +561,12 @@ def progress(budget: str = "full", results_dir: str | Path = RESULTS_DIR, names=
         for setting, ids in settings.items():
             done = [results[i] for i in ids if i in results]
             seconds = [float(r.get("wall_seconds", math.nan)) for r in done]
-            owners = [owner_of(result_path(name, budget, i, results_dir)) for i in ids if i not in results]
-            running = sum(pid is not None and pid_alive(pid) for pid in owners)
+            waiting = [result_path(name, budget, i, results_dir) for i in ids if i not in results]
+            live = [(pid := owner_of(path)) is not None and pid_alive(pid) for path in waiting]
+            resumable = sum(not on and path.with_suffix(CHECKPOINT_SUFFIX).exists() for path, on in zip(waiting, live))
             mean = float(np.mean(seconds)) if seconds else math.nan
-            rows.append({"experiment": name, "setting": setting, "runs": len(ids), "done": len(done), "running": running,
+            rows.append({"experiment": name, "setting": setting, "runs": len(ids), "done": len(done), "running": sum(live),
+                         "resumable": resumable,
                          "current_code": sum(r.get("code", {}).get("fingerprint") == current for r in done),
                          "run_seconds": float(np.sum(seconds)), "mean_run_seconds": mean,
                          "left_seconds": (len(ids) - len(done)) * mean if len(done) < len(ids) else 0.0})
@@ -582,7 +587,7 @@ def format_progress(df: pd.DataFrame) -> str:
     """One line per experiment that has begun, then the settings of each that is not finished."""
     started = df.groupby("experiment", sort=False)[["done", "running"]].sum().sum(axis=1) > 0
     lines = [f"progress of the {df.attrs.get('budget', '')} budget in {df.attrs.get('results_dir', '')}",
-             f"{'experiment':<22} {'runs':>5} {'done':>5} {'running':>7} {'by current code':>15} {'verified':>8} {'run time':>9}  left"]
+             f"{'experiment':<22} {'runs':>5} {'done':>5} {'running':>7} {'resumable':>9} {'by current code':>15} {'verified':>8} {'run time':>9}  left"]
     for name, g in df.groupby("experiment", sort=False):
         if not started[name]:
             continue
@@ -592,21 +597,22 @@ def format_progress(df: pd.DataFrame) -> str:
         if untimed:
             text += f" + {untimed} runs of settings not timed yet"
         same, sampled = df.attrs.get("verified", {}).get(name, (0, 0))
-        lines.append(f"{name:<22} {g['runs'].sum():>5} {g['done'].sum():>5} {g['running'].sum():>7} "
+        lines.append(f"{name:<22} {g['runs'].sum():>5} {g['done'].sum():>5} {g['running'].sum():>7} {g['resumable'].sum():>9} "
                      f"{g['current_code'].sum():>15} {f'{same}/{sampled}' if sampled else '-':>8} "
                      f"{_duration(g['run_seconds'].sum()):>9}  {text}")
     for name, g in df[df["done"] < df["runs"]].groupby("experiment", sort=False):
         if not started[name]:
             continue
         width = max(len(x) for x in g["setting"])
-        lines += ["", f"{name}: {'setting':<{width}} {'done':>5} {'running':>7} {'a run':>7}  left"]
+        lines += ["", f"{name}: {'setting':<{width}} {'done':>5} {'running':>7} {'resumable':>9} {'a run':>7}  left"]
         for r in g.itertuples(index=False):
-            lines.append(f"{'':<{len(name) + 2}}{r.setting:<{width}} {f'{r.done}/{r.runs}':>5} {r.running:>7} "
+            lines.append(f"{'':<{len(name) + 2}}{r.setting:<{width}} {f'{r.done}/{r.runs}':>5} {r.running:>7} {r.resumable:>9} "
                          f"{_duration(r.mean_run_seconds):>7}  {_duration(r.left_seconds)}")
     idle = [name for name in started.index if not started[name]]
     if idle:
         lines += ["", f"no result yet and none running: {', '.join(idle)}"]
-    lines.append("\nverified: sampled runs rerun at the current code that came out identical bit for bit "
+    lines.append("\nresumable: stopped runs with a checkpoint, which the next reproduce continues; "
+                 "verified: sampled runs rerun at the current code that came out identical bit for bit "
                  "(python -m cnaplib verify NAME); times are as the stored runs took them, beside whatever else ran then; "
                  "'left' is the unfinished runs at their setting's mean, '?' where none has finished")
     return "\n".join(lines)

@@ -34,6 +34,7 @@ def test_progress_counts_finished_running_and_left_per_setting(tmp_path, seeded)
     claim = try_claim(result_path("seeded", "quick", "a-seed2", tmp_path))  # a live claimant: this process
     stale = lock_path(result_path("seeded", "quick", "b-seed0", tmp_path))
     stale.write_text(f"{_dead_pid()}\n")  # a lock its process did not remove: not running
+    stale.with_suffix(".ckpt").write_bytes(b"")  # ... and it left a checkpoint to resume from
     try:
         df = progress("quick", tmp_path, names=["seeded"])
     finally:
@@ -44,12 +45,12 @@ def test_progress_counts_finished_running_and_left_per_setting(tmp_path, seeded)
     assert (a["runs"], a["done"], a["running"], a["current_code"]) == (3, 2, 1, 2)
     assert a["run_seconds"] == pytest.approx(sum(seconds))
     assert a["left_seconds"] == pytest.approx(sum(seconds) / 2)  # one run left, at the mean of the two
-    assert (b["done"], b["running"]) == (0, 0)
+    assert (b["done"], b["running"], b["resumable"], a["resumable"]) == (0, 0, 1, 0)
     assert b["left_seconds"] != b["left_seconds"]  # NaN: nothing to time setting b by
     text = format_progress(df)
     assert "1 runs of settings not timed yet" not in text and "3 runs of settings not timed yet" in text
     rows = {line.split()[0]: line.split()[1:] for line in text.split("seeded: ")[1].splitlines()[1:3]}
-    assert rows["a"][:2] == ["2/3", "1"] and rows["b"] == ["0/3", "0", "?", "?"]
+    assert rows["a"][:3] == ["2/3", "1", "0"] and rows["b"] == ["0/3", "0", "1", "?", "?"]
 
 
 def test_a_finished_sweep_has_nothing_left_and_unstarted_ones_are_listed(tmp_path, seeded):
@@ -72,7 +73,7 @@ def test_report_progress_on_the_command_line(tmp_path, seeded, capsys):
     assert main(["report", "progress", "--budget", "quick", "--results-dir", str(tmp_path), "--csv"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == ",".join(PROGRESS_COLUMNS)
-    assert any(line.startswith("seeded,b,3,1,0,1,") for line in lines)
+    assert any(line.startswith("seeded,b,3,1,0,0,1,") for line in lines)
     with pytest.raises(SystemExit):
         main(["report", "progress", "--intervals", "--results-dir", str(tmp_path)])
     assert "'report progress' counts runs" in capsys.readouterr().err
