@@ -583,6 +583,20 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
 
 
+def progress_view(df: pd.DataFrame) -> pd.DataFrame:
+    """:func:`progress` for people, as a table: per setting, ``done`` as 'k/n', the mean time of a
+    run and the time left as durations ('?' where no run has finished to time them by)."""
+    view = pd.DataFrame({
+        "experiment": df["experiment"], "setting": df["setting"],
+        "done": [f"{d}/{n}" for d, n in zip(df["done"], df["runs"])],
+        "running": df["running"], "resumable": df["resumable"],
+        "by current code": df["current_code"],
+        "a run": [_duration(x) for x in df["mean_run_seconds"]],
+        "left": ["-" if d == n else _duration(x) for d, n, x in zip(df["done"], df["runs"], df["left_seconds"])],
+    })
+    return view.set_index(["experiment", "setting"])
+
+
 def format_progress(df: pd.DataFrame) -> str:
     """One line per experiment that has begun, then the settings of each that is not finished."""
     started = df.groupby("experiment", sort=False)[["done", "running"]].sum().sum(axis=1) > 0
@@ -619,4 +633,4 @@ def format_progress(df: pd.DataFrame) -> str:
 
 
 __all__ = ["COLUMNS", "INTERVAL_COLUMNS", "PROGRESS_COLUMNS", "TABLES", "TableSpec", "available_budget", "cell_values", "format_intervals",
-           "format_progress", "format_table", "get_table", "intervals", "progress", "provenance", "show", "side_by_side", "table"]
+           "format_progress", "format_table", "get_table", "intervals", "progress", "progress_view", "provenance", "show", "side_by_side", "table"]

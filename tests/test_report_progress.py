@@ -77,3 +77,13 @@ def test_report_progress_on_the_command_line(tmp_path, seeded, capsys):
     with pytest.raises(SystemExit):
         main(["report", "progress", "--intervals", "--results-dir", str(tmp_path)])
     assert "'report progress' counts runs" in capsys.readouterr().err
+
+
+def test_the_view_for_people_shows_durations_and_done_as_a_fraction(tmp_path, seeded):
+    from cnaplib.report import progress_view
+
+    reproduce("seeded", "quick", tmp_path, progress=False, run_ids=["a-seed0", "a-seed1", "a-seed2", "b-seed0"])
+    view = progress_view(progress("quick", tmp_path, names=["seeded"]))
+    assert list(view.index) == [("seeded", "a"), ("seeded", "b")]
+    assert view.loc[("seeded", "a"), "done"] == "3/3" and view.loc[("seeded", "a"), "left"] == "-"
+    assert view.loc[("seeded", "b"), "done"] == "1/3" and view.loc[("seeded", "b"), "left"].endswith(" s")
