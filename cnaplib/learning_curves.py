@@ -52,7 +52,7 @@ def curve_data(name: str, budget: str | None = None, results_dir: str | Path = R
         for metric in ("final", "best-during-training"):
             values = mine[metric].astype(float)
             line[f"{metric} mean"] = values.mean() if len(values) else np.nan
-            line[f"{metric} std"] = values.std(ddof=0) if len(values) else np.nan
+            line[f"{metric} std"] = values.std(ddof=0) if len(values) > 1 else np.nan  # one seed has no spread
         line["minutes per run"] = mine.train_seconds.astype(float).mean() / 60 if len(mine) else np.nan
         lines.append(line)
     out = {"curves": pd.DataFrame(curves, columns=["env", "row", "seed", "steps", "mean_return"]),
