@@ -6,6 +6,8 @@ deterministic), so every resume test also counts the rollouts the second process
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -220,3 +222,24 @@ def test_the_discretised_ids_are_the_checkpointable_envs():
         envs = ppo.make_vector_env(env_id, 1, vectorization_mode="vector_entry_point")
         assert hasattr(envs, "get_state") and hasattr(envs, "set_state")
         envs.close()
+
+
+def test_reproduce_stopped_midway_resumes_the_run_from_its_checkpoint(tmp_path, monkeypatch):
+    """Through the runner and the experiment, as a stopped sweep is taken up again: the result
+    file equals that of a reproduction never stopped, measured times and provenance aside."""
+    from cnaplib.experiments.verify import comparable
+
+    run_id = mujoco.run_id("ppo", "HalfCheetah-v5", 0)
+    reproduce("figure-4.4.3", "quick", tmp_path / "whole", progress=False, run_ids=[run_id])
+    monkeypatch.setattr(checkpoints.Every, "due", lambda self: True)  # a checkpoint after every rollout
+    counted = _Counted(monkeypatch, stop=2)  # the quick run has two rollouts: stop in the second
+    with pytest.raises(KeyboardInterrupt):
+        reproduce("figure-4.4.3", "quick", tmp_path / "stopped", progress=False, run_ids=[run_id])
+    folder = tmp_path / "stopped" / "quick" / "figure-4.4.3"
+    assert counted.calls == 2 and (folder / f"{run_id}.ckpt").exists() and not (folder / f"{run_id}.json").exists()
+    again = _Counted(monkeypatch)
+    reproduce("figure-4.4.3", "quick", tmp_path / "stopped", progress=False, run_ids=[run_id])
+    assert again.calls == 1 and not (folder / f"{run_id}.ckpt").exists()
+    whole, resumed = (json.loads((root / "quick" / "figure-4.4.3" / f"{run_id}.json").read_text())
+                      for root in (tmp_path / "whole", tmp_path / "stopped"))
+    assert json.dumps(comparable(resumed), sort_keys=True) == json.dumps(comparable(whole), sort_keys=True)  # NaN == NaN
