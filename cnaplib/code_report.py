@@ -47,10 +47,11 @@ def code_summary(results: dict[str, dict], folder: Path) -> dict:
     return {"n": len(results), "current": n_current, "other": dict(other), "unrecorded": dict(legacy)}
 
 
-def latest_verification(name: str, budget: str, results_dir: Path) -> dict | None:
+def latest_verification(name: str, budget: str, results_dir: Path, fingerprint: str | None = None) -> dict | None:
     """What every verification at the current code found: the latest outcome per run, and the
-    date of the latest; None where there was none."""
-    current = code_identity()["fingerprint"]
+    date of the latest; None where there was none. ``fingerprint``: the current code's, where the
+    caller has it already (computing it reads every library file)."""
+    current = code_identity()["fingerprint"] if fingerprint is None else fingerprint
     entries = [e for e in verification_log(name, budget, results_dir) if e.get("code", {}).get("fingerprint") == current]
     if not entries:
         return None

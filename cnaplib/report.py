@@ -552,7 +552,7 @@ def progress(budget: str = "full", results_dir: str | Path = RESULTS_DIR, names=
     current, rows, verified = source_fingerprint(), [], {}
     for name in names or EXPERIMENTS:
         results = load_results(name, budget, results_dir)
-        check = latest_verification(name, budget, Path(results_dir))
+        check = latest_verification(name, budget, Path(results_dir), current)
         if check is not None:
             verified[name] = (sum(bool(o.get("identical")) for o in check["outcomes"]), len(check["outcomes"]))
         settings: dict[str, list[str]] = {}
