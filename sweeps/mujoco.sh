@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# One worker of the full-budget MuJoCo sweep (figures 4.4.2-4.4.4). Start two, a few seconds apart,
+# one per core:
+#
+#     nohup sweeps/mujoco.sh > sweep-A.log 2>&1 &
+#     nohup sweeps/mujoco.sh > sweep-B.log 2>&1 &
+#
+# Each worker repeatedly takes the first run id in sweeps/mujoco-order.txt (read afresh every time,
+# so the order can be changed while it runs) that has no result in results/full/ and no live
+# claim, and runs it with `python -m cnaplib reproduce`, which claims it, checkpoints it every five
+# minutes and writes its result. A run stopped midway is continued from its checkpoint by the next
+# worker that takes it. The runs execute from a git worktree of the commit the first worker
+# started at ($SWEEP_WORKTREE, default /tmp/cnap-sweep-<commit>), so editing the library while the
+# sweep runs changes nothing under it; a checkpoint only resumes under the code that wrote it.
+#
+#     sweeps/mujoco.sh --after PID   # wait for process PID to end first
+#     sweeps/mujoco.sh --dry-run     # print the next run and stop
+set -uo pipefail
+repo="$(cd "$(dirname "$0")/.." && pwd)"
+after="" dry=""
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --after) after="$2"; shift 2 ;;
+    --dry-run) dry=1; shift ;;
+    *) echo "sweeps/mujoco.sh: unknown argument '$1' (allowed: --after PID, --dry-run)" >&2; exit 2 ;;
+  esac
+done
+order="$repo/sweeps/mujoco-order.txt" results="$repo/results" python="$repo/.venv/bin/python"
+[ -x "$python" ] || { echo "sweeps/mujoco.sh: $python is missing: run 'make venv' first" >&2; exit 2; }
+worktree="${SWEEP_WORKTREE:-/tmp/cnap-sweep-$(git -C "$repo" rev-parse --short HEAD)}"
+if [ -z "$dry" ] && [ ! -d "$worktree" ]; then
+  git -C "$repo" worktree add --detach "$worktree" HEAD >/dev/null || exit 1
+fi
+[ -n "$after" ] && while kill -0 "$after" 2>/dev/null; do sleep 30; done
+export MUJOCO_GL=egl CNAP_THREADS=1 OMP_NUM_THREADS=1
+
+experiment_of() {
+  case "$1" in *-Swimmer-v5-*) echo figure-4.4.2 ;; *-HalfCheetah-v5-*) echo figure-4.4.3 ;; *) echo figure-4.4.4 ;; esac
+}
+next_run() {  # the first id of the order with no result and no live claim
+  local id exp pid
+  while read -r id; do
+    [ -z "$id" ] && continue
+    exp=$(experiment_of "$id")
+    [ -f "$results/full/$exp/$id.json" ] && continue
+    pid=$(cat "$results/full/$exp/$id.lock" 2>/dev/null)
+    [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null && continue
+    echo "$id"; return
+  done < "$order"
+}
+
+while true; do
+  id=$(next_run)
+  [ -z "$id" ] && { echo "$(date -u +%FT%T) nothing left in $order"; exit 0; }
+  exp=$(experiment_of "$id")
+  if [ -n "$dry" ]; then echo "next: $exp $id (from $worktree)"; exit 0; fi
+  echo "$(date -u +%FT%T) start $exp $id"
+  (cd "$worktree" && "$python" -m cnaplib reproduce "$exp" --budget full --runs "$id" --results-dir "$results" --quiet)
+  echo "$(date -u +%FT%T) end $exp $id rc=$?"
+  sleep 5  # a run refused at once (claimed meanwhile, say) must not spin
+done
