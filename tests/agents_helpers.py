@@ -59,3 +59,26 @@ def dense_tree_executor(tree, levels, actions, width, depth):
         h = h.clone()
         h[:, starts[level] : starts[level + 1]] = out[:, starts[level] : starts[level + 1]]
     return tree.output_layer(h[:, 0])
+
+
+SIGNATURE_TOLERANCE = 1e-3
+"""How far two :func:`weights_signature` may differ and still be the same initial weights. The
+same seed gives weights that differ in the last bits between CPU instruction sets (orthogonal
+initialisation goes through MKL's QR): on this project's machines up to 5e-6 a weight and 5e-5 in
+a signature. Another seed or another order of draws moves the projection by about the weights'
+norm (1 to 100)."""
+
+
+def weights_signature(agent) -> tuple[float, float]:
+    """(sum of |w|, projection on a fixed random +-1 vector) of an agent's whole state dict, in float64.
+
+    A comparison that survives last-bit differences between machines, where a hash of the bytes
+    would not, and still tells one seed's initial weights from another's."""
+    flat = np.concatenate([v.detach().cpu().double().flatten().numpy() for _, v in sorted(agent.state_dict().items())])
+    signs = np.random.default_rng(0).choice([-1.0, 1.0], size=flat.size)
+    return float(np.abs(flat).sum()), float(flat @ signs)
+
+
+def assert_signature(agent, expected: tuple[float, float]) -> None:
+    got = weights_signature(agent)
+    assert np.allclose(got, expected, rtol=0, atol=SIGNATURE_TOLERANCE), f"initial weights changed: signature {got}, expected {expected}"

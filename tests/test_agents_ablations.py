@@ -4,6 +4,7 @@ import hashlib
 
 import pytest
 import torch
+from agents_helpers import assert_signature
 
 from cnaplib.agents import AGENTS, XLVIN, PPOBaseline, PPOTransE, PPOWide, XLVINRandomProcessor, make_agent
 from cnaplib.agents.ablations import wide_hidden_dim, xlvin_extra_parameters
@@ -131,9 +132,11 @@ def test_same_seed_same_agent_other_seed_another(name):
 
 
 def test_existing_agents_unchanged():
-    # sha256 prefixes of the initial state dicts (seed 3, CartPole's spaces), taken before the controls existed
-    assert digest(make_agent("ppo", 4, 2, seed=3, device="cpu")) == "01469487c9e2601d"
-    assert digest(make_agent("xlvin-r", 4, 2, seed=3, device="cpu")) == "b3a6f3f590665133"
+    # the initial state dicts (seed 3, CartPole's spaces) as before the controls existed: first
+    # recorded as sha256 prefixes, now as signatures that survive last-bit differences between CPU
+    # instruction sets (see tests/test_agents_separate.py)
+    assert_signature(make_agent("ppo", 4, 2, seed=3, device="cpu"), (1074.387801, 4.221919))
+    assert_signature(make_agent("xlvin-r", 4, 2, seed=3, device="cpu"), (2604.358259, 16.589617))
     assert type(make_agent("ppo", 4, 2, device="cpu")) is PPOBaseline and type(make_agent("xlvin-r", 4, 2, device="cpu")) is XLVIN
 
 

@@ -6,24 +6,30 @@ import math
 import pytest
 import torch
 
+from agents_helpers import assert_signature
+
 from cnaplib.agents import AGENTS, SeparatePPO, SeparateXLVIN, make_agent
 
 SEPARATE = ("ppo-separate", "xlvin-r-separate", "xlvin-b-separate")
 
-# sha256 (first 16 hex digits) of the initial state_dict of make_agent(name, obs, n_actions, seed=seed),
-# recorded with /work/gen/b1_sha.py before cnaplib/agents/separate.py existed: adding agents must not
-# change the weights one seed gives the existing ones.
+# agents_helpers.weights_signature of the initial state_dict of make_agent(name, obs, n_actions, seed=seed).
+# First recorded as sha256 prefixes before cnaplib/agents/separate.py existed (adding agents must not
+# change the weights one seed gives the existing ones); those hashes held on every machine until
+# one with another instruction set (AVX2, no AVX-512) gave the same weights to about 1e-6, so the
+# bytes differed. The signatures below were taken at 5bd72f4, whose weights CI had just found
+# byte-equal to the recorded ones, and compare to a tolerance that last-bit differences pass.
 WEIGHTS_BEFORE = {
-    ("ppo", 4, 2, 0): "b9df4651707fa973",
-    ("ppo", 2, (10,), 7): "5538ba6aea7fe50f",
-    ("xlvin-r", 4, 2, 0): "8eac74dbfb808ed7",
-    ("xlvin-r", 6, 3, 7): "75e81cc9b2bd185d",
-    ("xlvin-b", 2, (10,), 0): "6355095dbc94c480",
-    ("cnap-r", 6, 3, 0): "3c55b24f129f8643",
+    ("ppo", 4, 2, 0): (1082.079987, 24.562403),
+    ("ppo", 2, (10,), 7): (1060.100743, 7.216243),
+    ("xlvin-r", 4, 2, 0): (2606.103828, 57.614825),
+    ("xlvin-r", 6, 3, 7): (2642.867029, 5.057065),
+    ("xlvin-b", 2, (10,), 0): (2673.524629, 3.159664),
+    ("cnap-r", 6, 3, 0): (5253.488402, -84.418201),
 }
 
 
 def weights_sha(agent) -> str:
+    """A hash of the bytes: equal within one machine, which is all determinism promises."""
     h = hashlib.sha256()
     for k, v in sorted(agent.state_dict().items()):
         h.update(k.encode())
@@ -34,7 +40,7 @@ def weights_sha(agent) -> str:
 @pytest.mark.parametrize("key", list(WEIGHTS_BEFORE))
 def test_existing_agents_keep_their_initial_weights(key):
     name, obs_dim, n_actions, seed = key
-    assert weights_sha(make_agent(name, obs_dim, n_actions, seed=seed, device="cpu")) == WEIGHTS_BEFORE[key]
+    assert_signature(make_agent(name, obs_dim, n_actions, seed=seed, device="cpu"), WEIGHTS_BEFORE[key])
 
 
 @pytest.mark.parametrize("name", SEPARATE)
