@@ -180,6 +180,9 @@ def _verify(args) -> int:
         if o.key_changes:
             verdict += f" (keys only in the rerun: {', '.join(k[1:] for k in o.key_changes if k[0] == '+') or '-'}; " \
                        f"only stored: {', '.join(k[1:] for k in o.key_changes if k[0] == '-') or '-'})"
+        if not o.identical and o.hardware != "same":
+            verdict += (" (rerun on a machine of other arithmetic than the stored run's: bit for bit is not to be expected)"
+                        if o.hardware == "other" else " (the stored run did not record its machine's arithmetic)")
         print(f"{o.run_id}: {verdict} ({o.seconds:.1f}s); {_describe_code(o.stored_code)}")
     different = sum(not o.identical for o in outcomes)
     print(f"{args.name} ({budget}): {len(outcomes) - different} of {len(outcomes)} sampled runs reproduce bit for bit at the current code")

@@ -85,6 +85,9 @@ def describe(summary: dict, verification: dict | None = None, experiment: str | 
         text += f"; verify at the current code ({verification.get('at', '?')[:10]}): {same} of {len(outcomes)} sampled runs identical"
         if keys_only:
             text += f" (of the {len(outcomes) - same} that differ, {keys_only} only in keys the earlier code did not record)"
+        elsewhere = sum(not o.get("identical") and o.get("hardware") == "other" for o in outcomes)
+        if elsewhere:
+            text += f" ({elsewhere} rerun on a machine that rounds otherwise than the stored run's, where bit for bit cannot hold)"
     elif summary["current"] < n and experiment:
         names = [experiment] if isinstance(experiment, str) else list(experiment)
         commands = " and ".join(f"`python -m cnaplib verify {name}`" for name in names)

@@ -8,8 +8,8 @@ import pytest
 
 from cnaplib import report
 from cnaplib.__main__ import main
-from cnaplib.code_report import code_summary, describe
-from cnaplib.experiments import reproduce, verify
+from cnaplib.code_report import code_summary, describe, latest_verification
+from cnaplib.experiments import load_results, reproduce, verify
 from cnaplib.experiments.provenance import PRESENTATION, code_identity, source_fingerprint
 from cnaplib.experiments.verify import first_difference, key_changes, verification_log
 from cnaplib.io import read_json
@@ -128,3 +128,25 @@ def test_describe_reports_the_latest_verification():
     entry["outcomes"].append({"identical": False, "first_difference": None, "key_changes": ["+compiled_planning"]})
     assert describe(summary, entry).endswith("1 of 3 sampled runs identical (of the 2 that differ, 1 only in keys the earlier code did not record)")
     assert describe(code_summary({}, None)) == "code: no results"
+
+
+def test_verify_says_when_the_rerun_ran_on_a_machine_that_rounds_otherwise(tmp_path, toy, capsys):
+    toy()
+    reproduce("toy", "quick", tmp_path, progress=False)
+    folder = tmp_path / "quick" / "toy"
+    for run_id, edit in (("x0", None), ("x1", "other"), ("x2", "unrecorded")):
+        result = read_json(folder / f"{run_id}.json")
+        if edit == "other":  # as if made on another processor, which also gave another number
+            result["environment"]["arithmetic_probe"] = "0" * 16
+            result["per_item"] = [5]
+        elif edit == "unrecorded":  # as results made before the probe existed
+            del result["environment"]["arithmetic_probe"]
+        (folder / f"{run_id}.json").write_text(json.dumps(result))
+    outcomes = {o.run_id: o for o in verify("toy", 3, "quick", tmp_path, runs="x[012]", progress=False)}
+    assert {r: (o.identical, o.hardware) for r, o in outcomes.items()} == {
+        "x0": (True, "same"), "x1": (False, "other"), "x2": (True, "unrecorded")}
+    assert [o["hardware"] for o in verification_log("toy", "quick", tmp_path)[-1]["outcomes"]] == ["same", "other", "unrecorded"]
+    text = describe(code_summary(load_results("toy", "quick", tmp_path), folder), latest_verification("toy", "quick", tmp_path))
+    assert "2 of 3 sampled runs identical (1 rerun on a machine that rounds otherwise than the stored run's" in text
+    assert main(["verify", "toy", "--runs", "x1", "--budget", "quick", "--results-dir", str(tmp_path), "--quiet"]) == 1
+    assert "rerun on a machine of other arithmetic than the stored run's" in capsys.readouterr().out

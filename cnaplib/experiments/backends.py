@@ -74,9 +74,12 @@ def check_ray_address(address: str | None) -> str | None:
 
 
 def run_environment() -> dict:
-    """The software and the device of this process: what a result records under ``environment``."""
+    """The software, the device and the CPU's arithmetic (:mod:`cnaplib.experiments.hardware`) of
+    this process: what a result records under ``environment``."""
     import numpy as np
     import torch
+
+    from .hardware import hardware_identity
 
     device = current_device()
     env = {
@@ -88,6 +91,7 @@ def run_environment() -> dict:
     }
     if device == "cuda":
         env["gpu"] = torch.cuda.get_device_name()
+    env.update(hardware_identity())  # bit for bit holds only between machines that round alike
     return env
 
 

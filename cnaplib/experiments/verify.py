@@ -3,7 +3,8 @@
 A result file claims that its code, with its spec, gives its numbers. :func:`verify` tests the
 claim for the current code: it reruns a random sample of an experiment's stored runs in a
 temporary folder and compares each fresh result with the stored one, key by key, ignoring only
-what cannot repeat (wall times, the finishing time, the provenance block). Every outcome is also
+what cannot repeat (wall times, the finishing time, the provenance block), and says whether the
+rerun's machine rounds as the stored run's did (bit for bit holds only there). Every outcome is also
 appended to ``<experiment folder>/_verify-log.json``, which the report reads to say whether the
 current code still gives the stored numbers.
 """
@@ -20,6 +21,7 @@ from pathlib import Path
 
 from ..io import atomic_write_json, read_json
 from .budgets import resolve_budget
+from .hardware import same_arithmetic
 from .provenance import code_identity
 from .runner import RESERVED_KEYS, reproduce
 from .store import RESULTS_DIR, load_results, result_path
@@ -110,6 +112,10 @@ class VerifyOutcome:
     seconds: float
     key_changes: list[str]
     """keys only the rerun holds ('+key') or only the stored result holds ('-key')"""
+    hardware: str = "unrecorded"
+    """'same' or 'other' arithmetic of the rerun's machine against the stored run's (their
+    ``environment.arithmetic_probe``, :mod:`cnaplib.experiments.hardware`); 'unrecorded' where the
+    stored run did not record it. On 'other' hardware bit for bit is not to be expected."""
 
 
 def _value_at(result, where: str | None):
@@ -165,6 +171,7 @@ def verify(
         outcomes.append(VerifyOutcome(
             run_id, where is None and not changes, where, _value_at(stored[run_id], where), _value_at(fresh, where),
             stored[run_id].get("code"), round(summary.seconds, 3), changes,
+            same_arithmetic(stored[run_id].get("environment"), fresh.get("environment")),
         ))
     if log:
         _append_log(Path(results_dir) / budget / name, outcomes)
