@@ -4,6 +4,8 @@ A plain module imported by name (like fixtures_table_4_1): small random trees an
 a reference tree executor written with ``MessagePassing.forward`` on the dense tree graph.
 """
 
+import hashlib
+
 import numpy as np
 import torch
 
@@ -59,6 +61,15 @@ def dense_tree_executor(tree, levels, actions, width, depth):
         h = h.clone()
         h[:, starts[level] : starts[level + 1]] = out[:, starts[level] : starts[level + 1]]
     return tree.output_layer(h[:, 0])
+
+
+def weights_sha(agent) -> str:
+    """A hash of a state dict's bytes: equal within one machine, which is all determinism promises."""
+    h = hashlib.sha256()
+    for k, v in sorted(agent.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
 
 
 SIGNATURE_TOLERANCE = 1e-3

@@ -1,10 +1,8 @@
 """The executor ablation's control agents (cnaplib.agents.ablations)."""
 
-import hashlib
-
 import pytest
 import torch
-from agents_helpers import assert_signature
+from agents_helpers import assert_signature, weights_sha
 
 from cnaplib.agents import AGENTS, XLVIN, PPOBaseline, PPOTransE, PPOWide, XLVINRandomProcessor, make_agent
 from cnaplib.agents.ablations import wide_hidden_dim, xlvin_extra_parameters
@@ -16,14 +14,6 @@ SPACES = {"CartPole": (4, 2), "Acrobot": (6, 3), "MountainCarContinuous-10-bins"
 
 def trainable(agent) -> int:
     return sum(p.numel() for p in agent.parameters() if p.requires_grad)
-
-
-def digest(agent) -> str:
-    m = hashlib.sha256()
-    for k, v in sorted(agent.state_dict().items()):
-        m.update(k.encode())
-        m.update(v.detach().contiguous().numpy().tobytes())
-    return m.hexdigest()[:16]
 
 
 def batch(obs_dim, n, seed=0):
@@ -123,7 +113,7 @@ def test_ppo_wide_matches_xlvin_parameter_count(env):
 @pytest.mark.parametrize("name", CONTROLS)
 def test_same_seed_same_agent_other_seed_another(name):
     a, b, c = (make_agent(name, 4, 2, seed=s, device="cpu") for s in (5, 5, 6))
-    assert digest(a) == digest(b) != digest(c)
+    assert weights_sha(a) == weights_sha(b) != weights_sha(c)
     obs, next_obs = batch(4, 9)
     if name != "ppo-wide":  # the same negatives too
         a.on_rollout(obs, torch.zeros(9, dtype=torch.long), next_obs)

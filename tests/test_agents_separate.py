@@ -1,12 +1,11 @@
 """Agents with a separate critic (cnaplib.agents.separate): ppo-separate and xlvin-*-separate."""
 
-import hashlib
 import math
 
 import pytest
 import torch
 
-from agents_helpers import assert_signature
+from agents_helpers import assert_signature, weights_sha
 
 from cnaplib.agents import AGENTS, SeparatePPO, SeparateXLVIN, make_agent
 
@@ -26,15 +25,6 @@ WEIGHTS_BEFORE = {
     ("xlvin-b", 2, (10,), 0): (2673.524629, 3.159664),
     ("cnap-r", 6, 3, 0): (5253.488402, -84.418201),
 }
-
-
-def weights_sha(agent) -> str:
-    """A hash of the bytes: equal within one machine, which is all determinism promises."""
-    h = hashlib.sha256()
-    for k, v in sorted(agent.state_dict().items()):
-        h.update(k.encode())
-        h.update(v.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()[:16]
 
 
 @pytest.mark.parametrize("key", list(WEIGHTS_BEFORE))
