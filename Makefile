@@ -1,6 +1,6 @@
 # The single entry point.
-#   make book   set up .venv, execute every notebook (CNAP_BUDGET=quick) and build the book into _build/html
-#   make test   set up .venv, run the unit tests in tests/ and execute every notebook under nbval, in two processes
+#   make book   set up .venv, make the chapters' runs, execute every notebook (CNAP_BUDGET=quick) and build the book into _build/html
+#   make test   set up .venv, make the chapters' runs, then run the unit tests in tests/ and execute every notebook under nbval, in two processes
 #   make lab    set up .venv and open the chapters in JupyterLab
 # Both need only Python 3.11 on the machine; everything else comes from requirements.txt.
 
@@ -22,24 +22,29 @@ book test: export CNAP_STATIC_WIDGETS := 1
 
 BOOK_ARGS := build . --config book/_config.yml --toc book/_toc.yml -W
 NOTEBOOKS := notebooks book
-# make test runs in this many pytest-xdist processes: each unit-test file, and each of two chains
-# of notebooks that share quick results, goes whole to one process (conftest.py).
-TEST_WORKERS ?= 2
+# How many processes make the chapters' runs (sweeps/chapter-runs.sh) and run make test's pytest
+# (pytest-xdist: each unit-test file, and each of two chains of notebooks, whole to one; conftest.py).
+WORKERS ?= 2
 PYTEST_ARGS := -m "not slow" --timeout=1800 \
 	--nbval-lax --nbval-current-env --nbval-cell-timeout=600 \
 	-p no:cacheprovider -ra
 
-.PHONY: book test lab venv clean
+.PHONY: book test lab venv clean chapter-runs
 
-book: $(STAMP)
+# The runs the notebooks train, made first in WORKERS processes side by side: the notebooks then
+# find them stored. The same result files as the notebooks would write, bit for bit.
+chapter-runs: $(STAMP)
+	sweeps/chapter-runs.sh $(WORKERS)
+
+book: chapter-runs
 	$(BIN)/jupyter-book $(BOOK_ARGS)
 	@echo "The book is in _build/html: open _build/html/index.html"
 
 # Unit tests and notebooks in one pytest run: nbval collects every .ipynb under notebooks/ and
 # book/ and fails on any cell that raises (lax mode: outputs are not compared); the ten slowest
 # items are listed at the end.
-test: $(STAMP)
-	$(BIN)/python -m pytest $(PYTEST_ARGS) -n $(TEST_WORKERS) --durations=10 tests $(NOTEBOOKS)
+test: chapter-runs
+	$(BIN)/python -m pytest $(PYTEST_ARGS) -n $(WORKERS) --durations=10 tests $(NOTEBOOKS)
 
 # JupyterLab on the chapters, with the project's kernel: change a cell, rerun it, watch.
 lab: $(STAMP)

@@ -7,7 +7,8 @@ kernel. A chain also keeps together the notebooks that make or read the same qui
 chapter 7 replays the agents that chapter 6 trains, chapter 8 reads the quick MuJoCo results
 chapter 6 makes, and chapters 3 and 5 both train ppo-reference runs. Two processes must never
 train one run at once: the second would leave it to the first and show its chapter without it.
-The two chains take about equally long.
+`make test` makes the notebooks' runs ahead (sweeps/chapter-runs.sh), so there the chains only
+read and draw; a bare ``pytest -n 2 notebooks`` needs them to train safely.
 
 (xdist's own ``--dist loadgroup`` would do this from marks, but under pytest 9.2 its group suffix
 never reaches the test ids, so the tests here would be spread one by one.)
