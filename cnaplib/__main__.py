@@ -141,14 +141,18 @@ def _reproduce(args) -> int:
     except DeviceError as e:  # --device cuda on a Ray cluster without GPUs
         args.parser.error(str(e))
     text = (
-        f"{args.name} ({budget}): executed {len(summary.executed)} runs, skipped {len(summary.skipped)} "
+        f"{args.name} ({budget}): executed {_runs(len(summary.executed))}, skipped {len(summary.skipped)} "
         f"already done, in {summary.seconds:.1f}s ({summary.backend}); results in {summary.directory}"
     )
     if summary.claimed_elsewhere:
         owners = sorted({str(p) for p in summary.claimed_elsewhere.values() if p is not None})
-        text += f"\n{len(summary.claimed_elsewhere)} runs were being executed by another process (PID {', '.join(owners) or '?'}): left to it"
+        text += f"\n{_runs(len(summary.claimed_elsewhere))} {'was' if len(summary.claimed_elsewhere) == 1 else 'were'} being executed by another process (PID {', '.join(owners) or '?'}): left to it"
     print(text)
     return 0
+
+
+def _runs(n: int) -> str:
+    return f"{n} run" + "s" * (n != 1)
 
 
 def _describe_code(code: dict | None) -> str:
