@@ -8,7 +8,7 @@
 #     sweeps/chapter-runs.sh [N]   # N processes (default 2), at the budget $CNAP_BUDGET (default quick)
 #
 # The list is longest first. An experiment missing from it is still made, by its notebook, at
-# one run at a time (tests/test_sweep_order.py checks that it names every experiment a notebook
+# one run at a time (tests/test_chapter_runs.py checks that it names every experiment a notebook
 # reproduces by name).
 set -uo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
