@@ -14,11 +14,7 @@ read and draw; a bare ``pytest -n 2 notebooks`` needs them to train safely.
 never reaches the test ids, so the tests here would be spread one by one.)
 """
 
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parent
 
 NOTEBOOK_CHAINS = {
     "notebooks-a": ["notebooks/01_value_iteration.ipynb", "notebooks/02_gnn_executor.ipynb",
