@@ -146,7 +146,8 @@ def _reproduce(args) -> int:
     )
     if summary.claimed_elsewhere:
         owners = sorted({str(p) for p in summary.claimed_elsewhere.values() if p is not None})
-        text += f"\n{_runs(len(summary.claimed_elsewhere))} {'was' if len(summary.claimed_elsewhere) == 1 else 'were'} being executed by another process (PID {', '.join(owners) or '?'}): left to it"
+        n = len(summary.claimed_elsewhere)
+        text += f"\n{_runs(n)} {'was' if n == 1 else 'were'} being executed by another process (PID {', '.join(owners) or '?'}): left to it"
     print(text)
     return 0
 
