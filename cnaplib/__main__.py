@@ -4,7 +4,8 @@
   verify NAME          rerun a sample of stored runs at the current code and compare bit for bit
   report NAME          print a table (or draw a figure) beside the dissertation's numbers;
                        --intervals adds IQMs and bootstrap intervals; `report verdicts`: every claim judged;
-                       `report progress`: how far each sweep has come and how long the rest would take
+                       `report progress`: how far each sweep has come and how long the rest would take;
+                       `report compare --other DIR`: each claim's verdict here and in a second store
   train-executor NAME  retrain a shipped pretrained executor
 
 The parser is built from light modules only, so --help answers at once; torch and pandas are
@@ -31,6 +32,9 @@ VERDICTS = "verdicts"
 """`report verdicts`: one line per claim of the dissertation's chapter 4 (cnaplib.verdicts)"""
 PROGRESS = "progress"
 """`report progress`: runs declared, finished and running per experiment and setting (cnaplib.report.progress)"""
+COMPARE = "compare"
+"""`report compare --other DIR`: the claims and cells of a second store of the same runs beside ours
+(cnaplib.verdicts.compare_stores)"""
 
 
 def _train_executor(args) -> int:
@@ -202,6 +206,11 @@ def _check_results_dir(args) -> None:
 def _report(args) -> int:
     _check_environment_budget(args)
     _check_results_dir(args)
+    if (args.other is not None) != (args.name == COMPARE):
+        args.parser.error(f"--other goes with 'report {COMPARE}', and 'report {COMPARE}' needs --other DIR"
+                          + ("" if args.other is None else f" (got report {args.name} --other {args.other})"))
+    if args.name == COMPARE:
+        return _report_compare(args)
     if args.name == VERDICTS:
         return _report_verdicts(args)
     if args.name == PROGRESS:
@@ -227,6 +236,23 @@ def _report_verdicts(args) -> int:
         df[CSV_COLUMNS].to_csv(sys.stdout, index=False, float_format="%.6g")
     else:
         print(format_verdicts(df))
+    return 0
+
+
+def _report_compare(args) -> int:
+    from .verdicts import format_comparison, compare_stores
+
+    if args.intervals:
+        args.parser.error(f"--intervals is for a table; 'report {COMPARE}' shows each cell's interval already")
+    if not Path(args.other).is_dir():
+        args.parser.error(f"--other {args.other!r} is not a folder")
+    claims, cells = compare_stores(args.other, args.budget or "full", args.results_dir)
+    if args.csv:
+        for part, df in (("claims", claims), ("cells", cells)):
+            print(f"# {part}")
+            df.to_csv(sys.stdout, index=False, float_format="%.6g")
+    else:
+        print(format_comparison(claims, cells))
     return 0
 
 
@@ -315,13 +341,17 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_verify, parser=p)
 
     p = sub.add_parser("report", help="print a table, or draw a figure: ours beside the dissertation's numbers")
-    p.add_argument("name", choices=[*REPORTS, *(n for n in EXPERIMENTS if n not in REPORTS), VERDICTS, PROGRESS],
+    p.add_argument("name", choices=[*REPORTS, *(n for n in EXPERIMENTS if n not in REPORTS), VERDICTS, PROGRESS, COMPARE],
                    help="a table or figure (a figure is also written as PNG files), or an experiment: all it feeds; "
                         "or verdicts: every claim of chapter 4 with its interval and verdict; or progress: runs finished, "
-                        "running and left per experiment and setting, with the time the rest would take. One of: %(choices)s")
+                        "running and left per experiment and setting, with the time the rest would take; or compare: "
+                        "each claim's verdict here and in the store --other names (a second sample of the same runs, "
+                        "made on another machine, say), and each cell both hold with the interval of their difference. "
+                        "One of: %(choices)s")
     p.add_argument("--budget", choices=BUDGETS, default=None,
-                   help="quick or full (default: full where all its results exist, else quick; for progress, full)")
+                   help="quick or full (default: full where all its results exist, else quick; for progress and compare, full)")
     p.add_argument("--results-dir", default=str(RESULTS_DIR), help=results_help)
+    p.add_argument("--other", default=None, metavar="DIR", help="with compare: the root of the second store")
     p.add_argument("--csv", action="store_true", help="print the table as CSV (one line per cell); a figure's numbers as CSV")
     p.add_argument("--intervals", action="store_true",
                    help="a table's every cell with its IQM and 95%% stratified bootstrap intervals (of the IQM and the "

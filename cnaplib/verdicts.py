@@ -454,6 +454,93 @@ def reasons(df: pd.DataFrame, results_dir: str | Path = RESULTS_DIR) -> pd.DataF
 
 
 # --------------------------------------------------------------------------------------------
+# Two stores of the same runs
+# --------------------------------------------------------------------------------------------
+
+COMPARE_COLUMNS = ["claim", "source", "protocol", "paper", "here", "other", "n_here", "n_other", "verdict_here",
+                   "verdict_other", "agree"]
+"""the columns of :func:`compare_stores`' claims"""
+CELL_COLUMNS = ["table", "row", "column", "metric", "mean_here", "mean_other", "difference", "low", "high", "n",
+                "identical", "apart"]
+"""the columns of :func:`compare_stores`' cells"""
+
+
+def paired_interval(x, y, confidence: float = 0.95) -> tuple[float, float]:
+    """(low, high): the t-interval of the mean of ``y - x`` over paired items (the same seed, the same
+    test graph); ``(d, d)`` where every difference is the same ``d``."""
+    from scipy import stats as scipy_stats
+
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.shape != y.shape or x.ndim != 1 or len(x) < 2:
+        raise ValueError(f"x and y must be flat sequences of the same length >= 2, got shapes {x.shape} and {y.shape}")
+    d = y - x
+    half = scipy_stats.t.ppf((1 + confidence) / 2, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
+    return float(d.mean() - half), float(d.mean() + half)
+
+
+def compare_stores(other_dir: str | Path, budget: str = "full", results_dir: str | Path = RESULTS_DIR
+                   ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(claims, cells): every claim judged on ``results_dir`` and on ``other_dir``, side by side, and
+    every table cell both hold, compared.
+
+    ``other_dir`` holds a second sample of some of the same runs: made on a machine of other
+    arithmetic, where a run need not repeat bit for bit (``book/appendix_provenance.md``), or by
+    other code. ``claims`` (:data:`COMPARE_COLUMNS`) lists the claims the other store can judge
+    (``n_other > 0``), with the estimate and verdict in each and whether the verdicts agree.
+    ``cells`` (:data:`CELL_COLUMNS`) gives, for every cell of those claims' tables that both
+    stores hold, the means, their difference (other - here) and the paired 95% t-interval of it
+    over the cell's items, which are the same seeds or test graphs in both (:func:`paired_interval`);
+    ``identical`` where every item is equal bit for bit, ``apart`` where the interval excludes 0.
+    Were the two stores two samples of one distribution, about one cell in twenty would be apart
+    by chance.
+    """
+    from .report import TABLES, cell_values
+
+    check_budget(budget)
+    here, other = verdicts(budget, results_dir), verdicts(budget, other_dir)
+    keys = ["claim", "source", "protocol"]
+    both = here.merge(other, on=keys, suffixes=("_here", "_other"))
+    both = both[both.n_other > 0].reset_index(drop=True)
+    claims = pd.DataFrame({
+        **{k: both[k] for k in keys}, "paper": both.paper_here, "here": both.ours_here, "other": both.ours_other,
+        "n_here": both.n_here, "n_other": both.n_other, "verdict_here": both.verdict_here,
+        "verdict_other": both.verdict_other, "agree": both.verdict_here == both.verdict_other,
+    }, columns=COMPARE_COLUMNS)
+    bases = both["base_table_here"].dropna() if "base_table_here" in both else []
+    tables = [t for t in dict.fromkeys([*both.table_here, *bases]) if t in TABLES]  # figures have no cells
+    cells = []
+    for table in tables:
+        mine, theirs = cell_values(table, budget, results_dir), cell_values(table, budget, other_dir)
+        for key in (k for k in mine if k in theirs):
+            x, y = mine[key], theirs[key]
+            low = high = math.nan
+            if _usable(x) and _usable(y) and len(x) == len(y) > 1:
+                low, high = paired_interval(x, y)
+            cells.append(dict(zip(CELL_COLUMNS, (table, *key, _mean(x), _mean(y), _mean(y) - _mean(x), low, high,
+                                                 len(x), bool(np.array_equal(x, y)), bool(low > 0 or high < 0)))))
+    return claims, pd.DataFrame(cells, columns=CELL_COLUMNS)
+
+
+def format_comparison(claims: pd.DataFrame, cells: pd.DataFrame) -> str:
+    """A text rendering of :func:`compare_stores`: the claims, the cells, and what they add up to."""
+    def shown(df, columns):
+        out = df.copy()
+        for column in columns:
+            out[column] = out[column].map(lambda v: "—" if pd.isna(v) else f"{v:.3g}")
+        return out.to_string(index=False)
+
+    agree, apart, identical = int(claims.agree.sum()), int(cells.apart.sum()), int(cells.identical.sum())
+    return "\n".join([
+        shown(claims, ["paper", "here", "other"]),
+        f"{len(claims)} claims judged in both stores: {agree} with the same verdict, {len(claims) - agree} with another",
+        "",
+        shown(cells, ["mean_here", "mean_other", "difference", "low", "high"]),
+        f"{len(cells)} cells in both stores: {identical} identical bit for bit; {apart} whose paired 95% interval of "
+        f"the difference (other - here) excludes 0 (two samples of one distribution: about {0.05 * len(cells):.0f} by chance)",
+    ])
+
+
+# --------------------------------------------------------------------------------------------
 # The interval plot
 # --------------------------------------------------------------------------------------------
 
@@ -510,5 +597,6 @@ def plot_intervals(df: pd.DataFrame):
     return fig
 
 
-__all__ = ["CSV_COLUMNS", "TOLERANCES", "VERDICTS", "claim_values", "comparison_verdict", "counts", "format_verdicts", "likely_reason",
+__all__ = ["CELL_COLUMNS", "COMPARE_COLUMNS", "CSV_COLUMNS", "TOLERANCES", "VERDICTS", "claim_values", "compare_stores",
+           "comparison_verdict", "counts", "format_comparison", "format_verdicts", "likely_reason", "paired_interval",
            "normalised", "plot_intervals", "reasons", "value_verdict", "verdicts"]

@@ -64,7 +64,6 @@ def seed_store(tmp_path, monkeypatch):
     from cnaplib.experiments import table_4_2_1
 
     monkeypatch.setitem(table_4_2_1.SEEDS, "quick", (0, 1, 2, 3, 4))
-    runs = {r.run_id: r for r in runs_of("table-4.2.1", "quick")}
     rng = np.random.default_rng(0)
     cells = {  # (row, env) -> per-seed best-during-training
         ("ppo", "CartPole-v1"): 94 + rng.normal(0, 2, 5),
@@ -73,13 +72,19 @@ def seed_store(tmp_path, monkeypatch):
         ("ppo", "Acrobot-v1"): -480 + rng.normal(0, 5, 5),
         ("xlvin-r", "Acrobot-v1"): np.array([-500.0, -100.0, -480.0, -150.0, -490.0]),  # spread: inconclusive
     }
+    _write_table_4_2_1(tmp_path, cells)
+    return tmp_path, cells
+
+
+def _write_table_4_2_1(root, cells) -> None:
+    """Quick-budget Table 4.2.1 results under ``root``: per (row, env), one value per seed as both metrics."""
+    runs = {r.run_id: r for r in runs_of("table-4.2.1", "quick")}
     for (row, env), values in cells.items():
         for seed, value in enumerate(values):
             run = runs[f"{row}-{env}-seed{seed}"]
             result = {"spec": run.to_dict(), "best-during-training": float(value), "final": float(value),
                       "train": {"eval_means": [float(value)], "episode_returns": [], "total_steps": 1}}
-            atomic_write_json(result_path("table-4.2.1", "quick", run.run_id, tmp_path), result)
-    return tmp_path, cells
+            atomic_write_json(result_path("table-4.2.1", "quick", run.run_id, root), result)
 
 
 def test_synthetic_comparisons_get_the_known_verdicts(seed_store):
@@ -102,6 +107,58 @@ def test_synthetic_comparisons_get_the_known_verdicts(seed_store):
                                        - paper[("ppo", "CartPole-v1", "best-during-training")][0])
     c = verdicts.counts(df)
     assert list(c.index) == list(verdicts.VERDICTS) and c.sum() == (~df.extra_seeds).sum()
+
+
+def test_paired_interval_by_hand():
+    # differences 1, 2, 3, 4: mean 2.5, sd sqrt(5/3), t(0.975, 3 dof) = 3.182446
+    low, high = verdicts.paired_interval([0, 0, 0, 0], [1, 2, 3, 4])
+    half = 3.182446305284263 * math.sqrt(5 / 3) / 2
+    assert (low, high) == pytest.approx((2.5 - half, 2.5 + half))
+    assert verdicts.paired_interval([1.0, 5.0], [1.5, 5.5]) == (0.5, 0.5)  # every item moved by the same amount
+    with pytest.raises(ValueError, match="same length"):
+        verdicts.paired_interval([1, 2, 3], [1, 2])
+
+
+def test_compare_stores_sets_claims_and_cells_side_by_side(seed_store, tmp_path_factory):
+    root, cells = seed_store
+    other = tmp_path_factory.mktemp("other")
+    moved = dict(cells)
+    moved[("xlvin-r", "CartPole-v1")] = cells[("ppo", "CartPole-v1")] + 1.0  # the gain is gone: not reproduced there
+    moved[("ppo", "Acrobot-v1")] = cells[("ppo", "Acrobot-v1")] + np.array([0.0, 0.0, 0.0, 0.0, 1e-3])  # not bit for bit
+    del moved[("xlvin-b", "CartPole-v1")]  # a cell the other store lacks
+    _write_table_4_2_1(other, moved)
+    claims, shared = verdicts.compare_stores(other, "quick", root)
+    assert list(claims.columns) == verdicts.COMPARE_COLUMNS and list(shared.columns) == verdicts.CELL_COLUMNS
+    assert (claims.n_other > 0).all()  # only claims the other store can judge
+    mine = claims[(claims.source == "Table 4.2.1") & (claims.protocol == "best-during-training")].set_index("claim")
+    xlvin_r = mine.loc[mine.index.str.startswith("XLVIN-R") & mine.index.str.contains("CartPole")].iloc[0]
+    assert (xlvin_r.verdict_here, xlvin_r.verdict_other, xlvin_r.agree) == ("reproduced", "not reproduced", False)
+    assert not (claims.claim.str.startswith("XLVIN-B") & claims.claim.str.contains("CartPole")).any()  # not there
+    by = shared[shared.metric == "best-during-training"].set_index(["row", "column"])
+    assert ("xlvin-b", "CartPole-v1") not in by.index
+    same = by.loc[("ppo", "CartPole-v1")]
+    assert same.identical and not same.apart and same.difference == 0 and same.n == 5
+    nudged = by.loc[("ppo", "Acrobot-v1")]
+    assert not nudged.identical and nudged.difference == pytest.approx(2e-4) and nudged.low < 0 < nudged.high
+    gone = by.loc[("xlvin-r", "CartPole-v1")]
+    expected = verdicts.paired_interval(cells[("xlvin-r", "CartPole-v1")], moved[("xlvin-r", "CartPole-v1")])
+    assert gone.apart and (gone.low, gone.high) == pytest.approx(expected)
+    text = _cli(["report", "compare", "--budget", "quick", "--results-dir", str(root), "--other", str(other)])
+    assert f"{len(claims)} claims judged in both stores: {int(claims.agree.sum())} with the same verdict" in text
+    assert f"{len(shared)} cells in both stores: {int(shared.identical.sum())} identical bit for bit" in text
+    csv = _cli(["report", "compare", "--csv", "--budget", "quick", "--results-dir", str(root), "--other", str(other)])
+    assert csv.splitlines()[0] == "# claims" and csv.splitlines()[1] == ",".join(verdicts.COMPARE_COLUMNS)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["report", "compare"], "needs --other DIR"),
+    (["report", "verdicts", "--other", "."], "--other goes with 'report compare'"),
+    (["report", "compare", "--other", "/no/such/folder"], "is not a folder"),
+])
+def test_report_compare_refuses_bad_input(argv, message, capsys):
+    with pytest.raises(SystemExit):
+        main(argv)
+    assert message in capsys.readouterr().err
 
 
 def test_reason_of_a_not_reproduced_claim_is_computed_from_results(seed_store):
