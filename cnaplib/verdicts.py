@@ -457,8 +457,8 @@ def reasons(df: pd.DataFrame, results_dir: str | Path = RESULTS_DIR) -> pd.DataF
 # Two stores of the same runs
 # --------------------------------------------------------------------------------------------
 
-COMPARE_COLUMNS = ["claim", "source", "protocol", "paper", "here", "other", "n_here", "n_other", "verdict_here",
-                   "verdict_other", "agree"]
+COMPARE_COLUMNS = ["claim", "source", "protocol", "kind", "paper", "here", "here_low", "here_high", "other", "other_low",
+                   "other_high", "n_here", "n_other", "verdict_here", "verdict_other", "agree", "tolerance"]
 """the columns of :func:`compare_stores`' claims"""
 CELL_COLUMNS = ["table", "row", "column", "metric", "mean_here", "mean_other", "difference", "low", "high", "n",
                 "identical", "apart"]
@@ -502,9 +502,12 @@ def compare_stores(other_dir: str | Path, budget: str = "full", results_dir: str
     both = here.merge(other, on=keys, suffixes=("_here", "_other"))
     both = both[both.n_other > 0].reset_index(drop=True)
     claims = pd.DataFrame({
-        **{k: both[k] for k in keys}, "paper": both.paper_here, "here": both.ours_here, "other": both.ours_other,
+        **{k: both[k] for k in keys}, "kind": both.kind_here, "paper": both.paper_here,
+        "here": both.ours_here, "here_low": both.ci_low_here, "here_high": both.ci_high_here,
+        "other": both.ours_other, "other_low": both.ci_low_other, "other_high": both.ci_high_other,
         "n_here": both.n_here, "n_other": both.n_other, "verdict_here": both.verdict_here,
         "verdict_other": both.verdict_other, "agree": both.verdict_here == both.verdict_other,
+        "tolerance": both.tolerance_here,
     }, columns=COMPARE_COLUMNS)
     bases = both["base_table_here"].dropna() if "base_table_here" in both else []
     tables = [t for t in dict.fromkeys([*both.table_here, *bases]) if t in TABLES]  # figures have no cells
@@ -530,8 +533,9 @@ def format_comparison(claims: pd.DataFrame, cells: pd.DataFrame) -> str:
         return out.to_string(index=False)
 
     agree, apart, identical = int(claims.agree.sum()), int(cells.apart.sum()), int(cells.identical.sum())
+    columns = ["claim", "source", "protocol", "paper", "here", "other", "n_here", "n_other", "verdict_here", "verdict_other", "agree"]
     return "\n".join([
-        shown(claims, ["paper", "here", "other"]),
+        shown(claims[columns], ["paper", "here", "other"]),
         f"{len(claims)} claims judged in both stores: {agree} with the same verdict, {len(claims) - agree} with another",
         "",
         shown(cells, ["mean_here", "mean_other", "difference", "low", "high"]),
@@ -597,6 +601,47 @@ def plot_intervals(df: pd.DataFrame):
     return fig
 
 
+def plot_comparison(claims: pd.DataFrame):
+    """:func:`compare_stores`' claims, one store's estimate against the other's with both intervals,
+    on :func:`normalised`'s scales (a panel per scale); on the diagonal the two agree exactly.
+    Green: the same verdict in both stores; red: another."""
+    import matplotlib.pyplot as plt
+
+    panels = []
+    for axis, kinds in (("gain / dissertation's gain", ["comparison"]), ("(ours - dissertation) / tolerance", ["accuracy", "r2"])):
+        part = claims[claims.kind.isin(kinds) & claims.here.notna() & claims.other.notna()]
+        if kinds == ["comparison"]:
+            scale, shift = part.paper.abs(), 0.0
+        else:
+            scale, shift = part.tolerance, part.paper
+        ok = (scale > 0) & np.isfinite(scale)
+        if ok.any():
+            panels.append((axis, part[ok], scale[ok], shift if np.isscalar(shift) else shift[ok]))
+    fig, axes = plt.subplots(1, max(1, len(panels)), figsize=(5.2 * max(1, len(panels)), 4.8), squeeze=False)
+    for ax, (axis, part, scale, shift) in zip(axes[0], panels):
+        at = {k: ((part[k] - shift) / scale).to_numpy(dtype=float)
+              for k in ("here", "here_low", "here_high", "other", "other_low", "other_high")}
+        colours = np.where(part.agree, COLOURS["reproduced"], COLOURS["not reproduced"])
+        ax.errorbar(at["here"], at["other"], xerr=np.abs([at["here"] - at["here_low"], at["here_high"] - at["here"]]),
+                    yerr=np.abs([at["other"] - at["other_low"], at["other_high"] - at["other"]]), fmt="none",
+                    ecolor="0.75", lw=0.8, zorder=1)
+        ax.scatter(at["here"], at["other"], c=colours, s=14, zorder=2)
+        lo = np.nanmin([at["here_low"], at["other_low"], at["here"], at["other"]])
+        hi = np.nanmax([at["here_high"], at["other_high"], at["here"], at["other"]])
+        lo, hi = max(lo, -20) - 0.5, min(hi, 20) + 0.5  # far outliers cut, as in plot_intervals
+        ax.plot([lo, hi], [lo, hi], color="black", lw=0.8)
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo, hi)
+        ax.set_xlabel(f"this store: {axis}")
+        ax.set_ylabel(f"the other store: {axis}")
+        ax.set_title(f"{len(part)} claims, {int(part.agree.sum())} with the same verdict", fontsize=9)
+    handles = [plt.Line2D([], [], ls="", marker="o", color=COLOURS["reproduced"], label="same verdict"),
+               plt.Line2D([], [], ls="", marker="o", color=COLOURS["not reproduced"], label="another verdict")]
+    axes[0, 0].legend(handles=handles, loc="upper left", fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 __all__ = ["CELL_COLUMNS", "COMPARE_COLUMNS", "CSV_COLUMNS", "TOLERANCES", "VERDICTS", "claim_values", "compare_stores",
-           "comparison_verdict", "counts", "format_comparison", "format_verdicts", "likely_reason", "paired_interval",
+           "comparison_verdict", "counts", "format_comparison", "format_verdicts", "likely_reason", "paired_interval", "plot_comparison",
            "normalised", "plot_intervals", "reasons", "value_verdict", "verdicts"]

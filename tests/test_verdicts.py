@@ -143,6 +143,10 @@ def test_compare_stores_sets_claims_and_cells_side_by_side(seed_store, tmp_path_
     gone = by.loc[("xlvin-r", "CartPole-v1")]
     expected = verdicts.paired_interval(cells[("xlvin-r", "CartPole-v1")], moved[("xlvin-r", "CartPole-v1")])
     assert gone.apart and (gone.low, gone.high) == pytest.approx(expected)
+    drawn = claims[(claims.kind == "comparison") & claims.here.notna() & claims.other.notna()]
+    fig = verdicts.plot_comparison(claims)
+    assert len(fig.axes) == 1  # comparisons only: no accuracy or R² claim in these stores
+    assert fig.axes[0].get_title() == f"{len(drawn)} claims, {int(drawn.agree.sum())} with the same verdict"
     text = _cli(["report", "compare", "--budget", "quick", "--results-dir", str(root), "--other", str(other)])
     assert f"{len(claims)} claims judged in both stores: {int(claims.agree.sum())} with the same verdict" in text
     assert f"{len(shared)} cells in both stores: {int(shared.identical.sum())} identical bit for bit" in text
