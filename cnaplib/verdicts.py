@@ -601,10 +601,10 @@ def plot_intervals(df: pd.DataFrame):
     return fig
 
 
-def plot_comparison(claims: pd.DataFrame):
+def plot_comparison(claims: pd.DataFrame, labels: tuple[str, str] = ("this store", "the other store")):
     """:func:`compare_stores`' claims, one store's estimate against the other's with both intervals,
     on :func:`normalised`'s scales (a panel per scale); on the diagonal the two agree exactly.
-    Green: the same verdict in both stores; red: another."""
+    Green: the same verdict in both stores; red: another. ``labels``: the two stores' names."""
     import matplotlib.pyplot as plt
 
     panels = []
@@ -632,8 +632,8 @@ def plot_comparison(claims: pd.DataFrame):
         ax.plot([lo, hi], [lo, hi], color="black", lw=0.8)
         ax.set_xlim(lo, hi)
         ax.set_ylim(lo, hi)
-        ax.set_xlabel(f"this store: {axis}")
-        ax.set_ylabel(f"the other store: {axis}")
+        ax.set_xlabel(f"{labels[0]}: {axis}")
+        ax.set_ylabel(f"{labels[1]}: {axis}")
         ax.set_title(f"{len(part)} claims, {int(part.agree.sum())} with the same verdict", fontsize=9)
     handles = [plt.Line2D([], [], ls="", marker="o", color=COLOURS["reproduced"], label="same verdict"),
                plt.Line2D([], [], ls="", marker="o", color=COLOURS["not reproduced"], label="another verdict")]

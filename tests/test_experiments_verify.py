@@ -11,7 +11,7 @@ from cnaplib.__main__ import main
 from cnaplib.code_report import code_summary, describe, latest_verification
 from cnaplib.experiments import load_results, reproduce, verify
 from cnaplib.experiments.provenance import PRESENTATION, code_identity, source_fingerprint
-from cnaplib.experiments.verify import first_difference, key_changes, verification_log
+from cnaplib.experiments.verify import RUN_COLUMNS, compare_stored_runs, first_difference, key_changes, verification_log
 from cnaplib.io import read_json
 from fixtures_table_4_1 import small_table_4_1, tiny_executor  # noqa: F401 (pytest fixtures)
 from toy_experiment import toy  # noqa: F401 (pytest fixture)
@@ -50,6 +50,22 @@ def test_verify_finds_a_changed_result(tmp_path, toy):
     (outcome,) = verify("toy", 1, "quick", tmp_path, runs="x2", progress=False)
     assert not outcome.identical and outcome.first_difference == "per_item[0]"
     assert (outcome.stored_value, outcome.fresh_value) == (5, 4)
+
+
+def test_compare_stored_runs_counts_the_runs_two_stores_share_bit_for_bit(tmp_path, toy):
+    toy()
+    here, other = tmp_path / "here", tmp_path / "other"
+    reproduce("toy", "quick", here, progress=False)
+    reproduce("toy", "quick", other, progress=False)
+    changed = other / "quick" / "toy" / "x1.json"
+    result = read_json(changed)
+    result["per_item"] = [1.0000000000000002]  # one ulp from 1
+    changed.write_text(json.dumps(result))
+    (other / "quick" / "toy" / "x2.json").unlink()  # a run only one store holds is not compared
+    runs = compare_stored_runs(other, "quick", here, names=["toy"])
+    assert list(runs.columns) == RUN_COLUMNS and list(runs.run_id) == ["x0", "x1"]
+    assert list(runs.identical) == [True, False] and list(runs.first_difference) == [None, "per_item[0]"]
+    assert set(runs.experiment) == {"toy"}
 
 
 def test_verify_cli_prints_per_run_and_exits_1_on_a_difference(tmp_path, toy, capsys):

@@ -178,6 +178,34 @@ def verify(
     return outcomes
 
 
+RUN_COLUMNS = ["experiment", "run_id", "identical", "first_difference", "hardware"]
+"""the columns of :func:`compare_stored_runs`"""
+
+
+def compare_stored_runs(other_dir: str | Path, budget: str = "full", results_dir: str | Path = RESULTS_DIR,
+                        names=None):
+    """Every run that both stores hold, compared bit for bit as :func:`verify` compares a rerun.
+
+    For two stores of the same runs made on machines of other arithmetic (``hardware`` 'other'),
+    this counts the runs that came out the same all the same. ``names``: the experiments to look
+    at (default: every registered one). A DataFrame of :data:`RUN_COLUMNS`, one line per run.
+    """
+    import pandas as pd
+
+    from .registry import EXPERIMENTS
+
+    budget = resolve_budget(budget)
+    lines = []
+    for name in EXPERIMENTS if names is None else names:
+        mine, theirs = load_results(name, budget, results_dir), load_results(name, budget, other_dir)
+        for run_id in (r for r in mine if r in theirs):
+            where = first_difference(mine[run_id], theirs[run_id])
+            identical = where is None and not key_changes(mine[run_id], theirs[run_id])
+            lines.append((name, run_id, identical, where,
+                          same_arithmetic(mine[run_id].get("environment"), theirs[run_id].get("environment"))))
+    return pd.DataFrame(lines, columns=RUN_COLUMNS)
+
+
 def _append_log(folder: Path, outcomes: list[VerifyOutcome]) -> None:
     path = folder / LOG_NAME
     try:
