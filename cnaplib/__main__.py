@@ -240,7 +240,7 @@ def _report_verdicts(args) -> int:
 
 
 def _report_compare(args) -> int:
-    from .verdicts import format_comparison, compare_stores
+    from .verdicts import compare_stores, format_comparison
 
     if args.intervals:
         args.parser.error(f"--intervals is for a table; 'report {COMPARE}' shows each cell's interval already")
