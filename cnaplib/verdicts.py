@@ -305,15 +305,20 @@ def counts(df: pd.DataFrame, extra_seeds: bool = False) -> pd.Series:
     return df["verdict"].value_counts().reindex(list(VERDICTS), fill_value=0)
 
 
+def _as_text(df: pd.DataFrame, numbers) -> str:
+    """``df`` as a text table, the ``numbers`` columns to 3 significant digits and NaN as '—'."""
+    shown = df.copy()
+    for column in numbers:
+        shown[column] = shown[column].map(lambda v: "—" if pd.isna(v) else f"{v:.3g}")
+    return shown.to_string(index=False)
+
+
 def format_verdicts(df: pd.DataFrame) -> str:
     """A text rendering of :func:`verdicts`: the claims, then the counts."""
-    shown = df[CSV_COLUMNS].copy()
-    for column in ("paper", "ours", "ci_low", "ci_high"):
-        shown[column] = shown[column].map(lambda v: "—" if pd.isna(v) else f"{v:.3g}")
     c, extra = counts(df), int(df["extra_seeds"].astype(bool).sum())
     total = ", ".join(f"{v} {k}" for k, v in c.items())
     also = f" (and {extra} lines over extra seeds, protocol '{EXTRA_SEEDS_LABEL.strip()} ...', not counted)" if extra else ""
-    return "\n".join([shown.to_string(index=False), f"{c.sum()} claims: {total}{also}",
+    return "\n".join([_as_text(df[CSV_COLUMNS], ("paper", "ours", "ci_low", "ci_high")), f"{c.sum()} claims: {total}{also}",
                       "decision rule: python -c 'import cnaplib.verdicts as v; print(v.__doc__)'"])
 
 
@@ -526,19 +531,13 @@ def compare_stores(other_dir: str | Path, budget: str = "full", results_dir: str
 
 def format_comparison(claims: pd.DataFrame, cells: pd.DataFrame) -> str:
     """A text rendering of :func:`compare_stores`: the claims, the cells, and what they add up to."""
-    def shown(df, columns):
-        out = df.copy()
-        for column in columns:
-            out[column] = out[column].map(lambda v: "—" if pd.isna(v) else f"{v:.3g}")
-        return out.to_string(index=False)
-
     agree, apart, identical = int(claims.agree.sum()), int(cells.apart.sum()), int(cells.identical.sum())
     columns = ["claim", "source", "protocol", "paper", "here", "other", "n_here", "n_other", "verdict_here", "verdict_other", "agree"]
     return "\n".join([
-        shown(claims[columns], ["paper", "here", "other"]),
+        _as_text(claims[columns], ["paper", "here", "other"]),
         f"{len(claims)} claims judged in both stores: {agree} with the same verdict, {len(claims) - agree} with another",
         "",
-        shown(cells, ["mean_here", "mean_other", "difference", "low", "high"]),
+        _as_text(cells, ["mean_here", "mean_other", "difference", "low", "high"]),
         f"{len(cells)} cells in both stores: {identical} identical bit for bit; {apart} whose paired 95% interval of "
         f"the difference (other - here) excludes 0 (two samples of one distribution: about {0.05 * len(cells):.0f} by chance)",
     ])
