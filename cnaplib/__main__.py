@@ -226,17 +226,25 @@ def _report(args) -> int:
     return _report_one(args, args.name)
 
 
+def _print_frames(args, frames, text) -> int:
+    """--csv: the frame as CSV, or several under '# part' lines; else the text that text() formats."""
+    if not args.csv:
+        print(text())
+        return 0
+    for part, df in (frames.items() if isinstance(frames, dict) else [(None, frames)]):
+        if part is not None:
+            print(f"# {part}")
+        df.to_csv(sys.stdout, index=False, float_format="%.6g")
+    return 0
+
+
 def _report_verdicts(args) -> int:
     from .verdicts import CSV_COLUMNS, format_verdicts, verdicts
 
     if args.intervals:
         args.parser.error("--intervals is for a table; 'report verdicts' shows every claim's interval already")
     df = verdicts(args.budget, args.results_dir)
-    if args.csv:
-        df[CSV_COLUMNS].to_csv(sys.stdout, index=False, float_format="%.6g")
-    else:
-        print(format_verdicts(df))
-    return 0
+    return _print_frames(args, df[CSV_COLUMNS], lambda: format_verdicts(df))
 
 
 def _report_compare(args) -> int:
@@ -247,13 +255,7 @@ def _report_compare(args) -> int:
     if not Path(args.other).is_dir():
         args.parser.error(f"--other {args.other!r} is not a folder")
     claims, cells = compare_stores(args.other, args.budget or "full", args.results_dir)
-    if args.csv:
-        for part, df in (("claims", claims), ("cells", cells)):
-            print(f"# {part}")
-            df.to_csv(sys.stdout, index=False, float_format="%.6g")
-    else:
-        print(format_comparison(claims, cells))
-    return 0
+    return _print_frames(args, {"claims": claims, "cells": cells}, lambda: format_comparison(claims, cells))
 
 
 def _report_progress(args) -> int:
@@ -262,11 +264,7 @@ def _report_progress(args) -> int:
     if args.intervals:
         args.parser.error("--intervals is for a table; 'report progress' counts runs")
     df = progress(args.budget or "full", args.results_dir)
-    if args.csv:
-        df[PROGRESS_COLUMNS].to_csv(sys.stdout, index=False, float_format="%.6g")
-    else:
-        print(format_progress(df))
-    return 0
+    return _print_frames(args, df[PROGRESS_COLUMNS], lambda: format_progress(df))
 
 
 def _report_one(args, name: str) -> int:
@@ -277,28 +275,17 @@ def _report_one(args, name: str) -> int:
         args.parser.error(f"--intervals is for a table, and {name} is a figure")
     if args.intervals:
         df = intervals(name, args.budget, args.results_dir)
-        if args.csv:
-            df.to_csv(sys.stdout, index=False, float_format="%.6g")
-        else:
-            print(format_intervals(df))
-        return 0
+        return _print_frames(args, df, lambda: format_intervals(df))
     if name in FIGURES:
         if args.csv:
-            for part, df in figure_data(name, args.budget, args.results_dir).items():
-                print(f"# {part}")
-                df.to_csv(sys.stdout, index=False, float_format="%.6g")
-            return 0
+            return _print_frames(args, figure_data(name, args.budget, args.results_dir), None)
         text, paths = save_figure(name, args.budget, args.results_dir)
         print(text)
         for path in paths:
             print(f"figure written to {path}")
         return 0
     df = table(name, args.budget, args.results_dir)
-    if args.csv:
-        df.to_csv(sys.stdout, index=False, float_format="%.6g")
-    else:
-        print(format_table(df))
-    return 0
+    return _print_frames(args, df, lambda: format_table(df))
 
 
 def main(argv: list[str] | None = None) -> int:
