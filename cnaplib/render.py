@@ -14,6 +14,9 @@ the PPO baseline (Figures 4.4.5-4.4.8). This module draws the same from the agen
   learn its length, then again rendering only the n chosen steps;
 * :func:`frame_strip`: a PNG, one row per agent, the frames side by side, the step number under each;
 * :func:`save_gif`: an animated GIF of an episode (Pillow), subsampled and at most ~10 s long;
+  :func:`side_by_side` puts several agents' episodes in one, each under its label;
+* :func:`body_motion`: how far and fast the robot went, how high its torso was, whether it was
+  upside down, from the joint positions the episode records;
 * :func:`action_histogram` / :func:`action_heatmap`: how often each action dimension picks each
   bin over the episode, a D x N image; it shows, e.g., whether the discretised agents act mostly
   with full torque (the extreme bins of the ``linspace`` layout, :mod:`cnaplib.envs.mujoco`).
@@ -52,6 +55,16 @@ TRACKING_CAMERAS = {
 gymnasium's default cameras stay where the episode started (a HalfCheetah that runs 12 m leaves
 their picture), and MuJoCo's own tracking camera follows through a filter updated only when a
 frame is drawn, so it lags far behind when only a few frames are"""
+ROOT_COORDINATES = {
+    "Swimmer-v5": {"x": 0},
+    "HalfCheetah-v5": {"x": 0, "pitch": 2},
+    "Humanoid-v5": {"x": 0, "height": 2},
+    "HumanoidStandup-v5": {"x": 0, "height": 2},
+}
+"""per task, where in ``qpos`` the root's forward position (m), its height above the floor (m) and
+its pitch (rad, 0 upright; HalfCheetah's root is a planar x, z, pitch) are, for :func:`body_motion`
+(a Humanoid's orientation is a quaternion relative to its model's initial pose, which differs
+between the two Humanoid tasks, so it is left out)"""
 GIF_EVERY = 4
 """save_gif keeps every 4th frame"""
 GIF_MAX_SECONDS = 10.0
@@ -77,6 +90,11 @@ class Episode:
     """the number of actions taken before each frame (every 0 .. length when all are rendered)"""
     terminated: bool = False
     """the episode ended in a terminal state (not by time limit or max_steps)"""
+    qpos: np.ndarray | None = None
+    """(length + 1, nq) MuJoCo's generalised positions after the reset and after each step (the
+    robot's root first: :data:`ROOT_COORDINATES`), to measure what the frames show"""
+    dt: float = float("nan")
+    """seconds of simulated time per step"""
 
 
 # ------------------------------------------------------------------------------- checks
@@ -155,8 +173,9 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
         if follow:
             kwargs["default_camera_config"] = camera
     env = gym.make(env_id, **kwargs)
+    dt = float(env.unwrapped.dt)
     device, was_training = _device(agent), getattr(agent, "training", False)
-    frames, frame_steps, rewards, actions = ([] if render else None), [], [], []
+    frames, frame_steps, rewards, actions, qpos = ([] if render else None), [], [], [], []
     terminated = False
 
     def snap(step: int) -> None:
@@ -177,6 +196,7 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
             if sampler_rng is not None:
                 sampler_rng.manual_seed(seed)
             obs, _ = env.reset(seed=seed)
+            qpos.append(env.unwrapped.data.qpos.copy())
             snap(0)
             for step in range(1, max_steps + 1):
                 x = normaliser.normalise_frozen(obs) if normaliser is not None else np.asarray(obs)
@@ -185,6 +205,7 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
                 obs, reward, terminated, truncated, _ = env.step(action)
                 actions.append(action)
                 rewards.append(float(reward))
+                qpos.append(env.unwrapped.data.qpos.copy())
                 snap(step)
                 if terminated or truncated:
                     break
@@ -197,7 +218,7 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
     actions = np.stack(actions).astype(np.int64).reshape(len(actions), -1)
     rewards = np.asarray(rewards, dtype=np.float64)
     return Episode(frames, rewards, actions, float(rewards.sum()), len(rewards),
-                   frame_steps if render else [], bool(terminated))
+                   frame_steps if render else [], bool(terminated), np.stack(qpos), dt)
 
 
 def equal_interval_indices(n_frames: int, n: int) -> list[int]:
@@ -315,6 +336,50 @@ def frame_strip(rows: Mapping[str, Sequence[np.ndarray]], path, *, title: str | 
     return path
 
 
+def side_by_side(rows: Mapping[str, Sequence[np.ndarray]], *, gap: int = 4, label_height: int = 18) -> list[np.ndarray]:
+    """One movie of several: frame t is every row's frame t, left to right, ``gap`` white pixels
+    apart, each under its label (a white band ``label_height`` pixels high; 0: no labels). A row
+    that ends sooner (a Humanoid that fell) holds its last frame. Frames must share one height.
+    Feed the result to :func:`save_gif`."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    if not isinstance(rows, Mapping) or len(rows) == 0:
+        raise ValueError(f"rows={rows!r} is invalid: must be a non-empty mapping label -> frames")
+    gap, label_height = _check_int("gap", gap, 0), _check_int("label_height", label_height, 0)
+    checked = {}
+    for label, frames in rows.items():
+        if frames is None or len(frames) == 0:
+            raise ValueError(f"rows[{label!r}] has no frames: every row needs at least one")
+        checked[str(label)] = [_check_frame(f"rows[{label!r}][{i}]", f) for i, f in enumerate(frames)]
+    for label, frames in checked.items():
+        for i, f in enumerate(frames):
+            if f.shape != frames[0].shape:
+                raise ValueError(f"rows[{label!r}][{i}] has shape {f.shape}, its row's first frame {frames[0].shape}: "
+                                 "a row's frames must share one shape")
+    heights = {label: frames[0].shape[0] for label, frames in checked.items()}
+    if len(set(heights.values())) > 1:
+        raise ValueError(f"rows of one frame height are needed side by side: their heights are {heights}")
+    widths = [frames[0].shape[1] for frames in checked.values()]
+    height = next(iter(heights.values())) + label_height
+    header = np.full((height, sum(widths) + gap * (len(widths) - 1), 3), 255, np.uint8)
+    if label_height:  # the labels are the same on every frame: drawn once
+        image = Image.fromarray(header)
+        draw, font = ImageDraw.Draw(image), ImageFont.load_default(size=max(8, label_height - 6))
+        left = 0
+        for label, width in zip(checked, widths):
+            draw.text((left + 3, label_height // 2), label, fill=(0, 0, 0), font=font, anchor="lm")
+            left += width + gap
+        header = np.asarray(image)
+    movie = []
+    for t in range(max(len(frames) for frames in checked.values())):
+        frame, left = header.copy(), 0
+        for frames, width in zip(checked.values(), widths):
+            frame[label_height:, left:left + width] = frames[min(t, len(frames) - 1)]
+            left += width + gap
+        movie.append(frame)
+    return movie
+
+
 def save_gif(frames: Sequence[np.ndarray], path, fps: float = 20, *, every: int = GIF_EVERY,
              max_seconds: float = GIF_MAX_SECONDS) -> Path:
     """An animated GIF of ``frames`` at ``path`` (Pillow): every ``every``-th frame (the last one
@@ -349,6 +414,29 @@ def save_gif(frames: Sequence[np.ndarray], path, fps: float = 20, *, every: int 
     path = Path(path)
     atomic_write_bytes(path, buffer.getvalue())
     return path
+
+
+def body_motion(episode: Episode, env_id: str) -> dict:
+    """What the root of the robot did over ``episode``, measured from its ``qpos``: how far forward
+    it went (m) and how fast on average (m/s); for the Humanoids the torso's height (m: mean, lowest,
+    highest, last; standing, Humanoid's torso is at 1.4, and below 1.0 the task counts it fallen);
+    for HalfCheetah the share of states it was upside down (pitch beyond 90 degrees). What a task
+    has no coordinate for is NaN."""
+    base = env_id.removeprefix("cnaplib/Discretised")
+    if base not in ROOT_COORDINATES:
+        raise ValueError(f"env_id={env_id!r} is invalid: body_motion knows {', '.join(ROOT_COORDINATES)}")
+    if episode.qpos is None:
+        raise ValueError("episode has no qpos: play it with render.play_episode")
+    at, q, nan = ROOT_COORDINATES[base], np.asarray(episode.qpos), float("nan")
+    travelled = float(q[-1, at["x"]] - q[0, at["x"]])
+    height = q[:, at["height"]] if "height" in at else None
+    return {
+        "x travelled (m)": travelled,
+        "mean speed (m/s)": travelled / (episode.length * episode.dt) if episode.length else nan,
+        **{f"torso height, {name} (m)": (nan if height is None else float(f(height)))
+           for name, f in (("mean", np.mean), ("lowest", np.min), ("highest", np.max), ("last", lambda h: h[-1]))},
+        "upside down (share of states)": float(np.mean(np.cos(q[:, at["pitch"]]) < 0)) if "pitch" in at else nan,
+    }
 
 
 def action_histogram(actions, n_bins: int) -> np.ndarray:

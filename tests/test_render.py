@@ -91,11 +91,48 @@ def test_a_play_seeds_cnaps_sampler_and_restores_its_generator(cnap):
             agent.policy.weight[:, agent.encoder_dim:] -= 5.0
 
 
+def test_an_episode_records_the_positions_its_rewards_come_from(ppo):
+    import gymnasium as gym
+
+    from cnaplib.envs import bin_values
+
+    agent, normaliser, env_id, env_kwargs = ppo
+    played = render.play_episode(*ppo, seed=4, max_steps=STEPS, render=False)
+    env = gym.make(env_id, **env_kwargs).unwrapped
+    assert played.qpos.shape == (STEPS + 1, env.model.nq) and played.dt == env.dt
+    # Swimmer-v5's reward, from gymnasium's definition: forward speed of the root minus 1e-4 |torque|^2
+    torques = bin_values(-1.0, 1.0, 11, "linspace")[0][played.actions]
+    expected = np.diff(played.qpos[:, 0]) / env.dt - 1e-4 * (torques ** 2).sum(axis=1)
+    np.testing.assert_allclose(played.rewards, expected, rtol=1e-9, atol=1e-12)
+    env.close()
+
+
+def test_body_motion_reads_the_root_coordinates_of_each_task():
+    q = np.zeros((5, 24))
+    q[:, 0] = [0.0, 0.1, 0.3, 0.6, 1.0]  # forward
+    q[:, 2] = [1.4, 1.3, 1.1, 0.9, 0.5]  # a Humanoid's torso height, falling
+    episode = render.Episode(None, np.zeros(4), np.zeros((4, 17), int), 0.0, 4, qpos=q, dt=0.015)
+    motion = render.body_motion(episode, "cnaplib/DiscretisedHumanoid-v5")
+    assert motion["x travelled (m)"] == pytest.approx(1.0) and motion["mean speed (m/s)"] == pytest.approx(1.0 / 0.06)
+    assert (motion["torso height, lowest (m)"], motion["torso height, highest (m)"], motion["torso height, last (m)"]) == (0.5, 1.4, 0.5)
+    assert np.isnan(motion["upside down (share of states)"])
+    cheetah = q[:, :9].copy()
+    cheetah[:, 2] = [0.0, 1.0, 2.0, -3.0, 3.1]  # pitch: upright, tilted, then over the top (|pitch| > pi/2)
+    motion = render.body_motion(render.Episode(None, np.zeros(4), np.zeros((4, 6), int), 0.0, 4, qpos=cheetah, dt=0.05),
+                                "HalfCheetah-v5")
+    assert motion["upside down (share of states)"] == pytest.approx(3 / 5) and np.isnan(motion["torso height, mean (m)"])
+    with pytest.raises(ValueError, match="env_id='CartPole-v1'"):
+        render.body_motion(episode, "CartPole-v1")
+    with pytest.raises(ValueError, match="no qpos"):
+        render.body_motion(render.Episode(None, np.zeros(1), np.zeros((1, 2), int), 0.0, 1), "Swimmer-v5")
+
+
 def test_unrendered_play_is_the_same_episode(ppo, episode):
     dry = render.play_episode(*ppo, seed=3, max_steps=STEPS, render=False)
     assert dry.frames is None and dry.frame_steps == []
     np.testing.assert_array_equal(dry.actions, episode.actions)
     np.testing.assert_array_equal(dry.rewards, episode.rewards)
+    np.testing.assert_array_equal(dry.qpos, episode.qpos)
 
 
 @needs_rendering
@@ -162,6 +199,20 @@ def test_save_gif_subsamples_and_limits_its_length(tmp_path):
         assert image.n_frames == 5
 
 
+def test_side_by_side_places_each_row_under_its_label_and_holds_a_finished_row():
+    pytest.importorskip("PIL")
+    a, b = _frames(5, h=12, w=16), _frames(3, h=12, w=10, seed=1)  # b ends two frames sooner
+    movie = render.side_by_side({"CNAP": a, "PPO": b}, gap=2, label_height=9)
+    assert len(movie) == 5 and all(f.shape == (21, 16 + 2 + 10, 3) and f.dtype == np.uint8 for f in movie)
+    for t, frame in enumerate(movie):
+        np.testing.assert_array_equal(frame[9:, :16], a[t])
+        np.testing.assert_array_equal(frame[9:, 18:], b[min(t, 2)])  # held at its last frame
+        assert (frame[9:, 16:18] == 255).all()  # the gap stays white
+    assert (movie[0][:9] < 255).any() and (movie[0][:9] == movie[4][:9]).all()  # a label, the same on every frame
+    bare = render.side_by_side({"CNAP": a}, label_height=0)
+    assert all(np.array_equal(f, x) for f, x in zip(bare, a))
+
+
 def test_action_histogram_and_heatmap():
     from matplotlib.figure import Figure
 
@@ -196,6 +247,12 @@ def test_bad_inputs_raise(ppo, tmp_path):
         render.frame_strip({"PPO": [np.zeros((4, 4), np.uint8)]}, tmp_path / "x.png")
     with pytest.raises(ValueError, match="step_labels"):
         render.frame_strip({"PPO": _frames(2)}, tmp_path / "x.png", step_labels=[0])
+    with pytest.raises(ValueError, match="rows of one frame height"):
+        render.side_by_side({"CNAP": _frames(2, h=12), "PPO": _frames(2, h=10)})
+    with pytest.raises(ValueError, match=r"rows\['PPO'\]\[1\] has shape"):
+        render.side_by_side({"PPO": [*_frames(1), *_frames(1, w=8)]})
+    with pytest.raises(ValueError, match="gap=-1"):
+        render.side_by_side({"PPO": _frames(2)}, gap=-1)
     with pytest.raises(ValueError, match="frames is empty"):
         render.save_gif([], tmp_path / "x.gif")
     with pytest.raises(ValueError, match="n_bins=0"):
