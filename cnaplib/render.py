@@ -351,11 +351,10 @@ def side_by_side(rows: Mapping[str, Sequence[np.ndarray]], *, gap: int = 4, labe
         if frames is None or len(frames) == 0:
             raise ValueError(f"rows[{label!r}] has no frames: every row needs at least one")
         checked[str(label)] = [_check_frame(f"rows[{label!r}][{i}]", f) for i, f in enumerate(frames)]
-    for label, frames in checked.items():
-        for i, f in enumerate(frames):
-            if f.shape != frames[0].shape:
-                raise ValueError(f"rows[{label!r}][{i}] has shape {f.shape}, its row's first frame {frames[0].shape}: "
-                                 "a row's frames must share one shape")
+        for i, f in enumerate(checked[str(label)]):
+            if f.shape != checked[str(label)][0].shape:
+                raise ValueError(f"rows[{label!r}][{i}] has shape {f.shape}, its row's first frame "
+                                 f"{checked[str(label)][0].shape}: a row's frames must share one shape")
     heights = {label: frames[0].shape[0] for label, frames in checked.items()}
     if len(set(heights.values())) > 1:
         raise ValueError(f"rows of one frame height are needed side by side: their heights are {heights}")

@@ -131,9 +131,10 @@ def _value_at(result, where: str | None):
     return node if isinstance(node, (int, float, str, bool)) or node is None else type(node).__name__
 
 
-def _identical(stored, fresh, where: str | None) -> bool:
-    """Bit for bit the same: no value differs (``where``, :func:`first_difference`) and the same keys."""
-    return where is None and not key_changes(stored, fresh)
+def _identical(where: str | None, changes: list[str]) -> bool:
+    """Bit for bit the same: no value differs (``where``, :func:`first_difference`) and no key is on
+    one side only (``changes``, :func:`key_changes`)."""
+    return where is None and not changes
 
 
 def choose_runs(stored: list[str], sample: int, pattern: str | None = None, seed: int | None = None) -> list[str]:
@@ -174,7 +175,7 @@ def verify(
         where = first_difference(stored[run_id], fresh)
         changes = key_changes(stored[run_id], fresh)
         outcomes.append(VerifyOutcome(
-            run_id, _identical(stored[run_id], fresh, where), where, _value_at(stored[run_id], where), _value_at(fresh, where),
+            run_id, _identical(where, changes), where, _value_at(stored[run_id], where), _value_at(fresh, where),
             stored[run_id].get("code"), round(summary.seconds, 3), changes,
             same_arithmetic(stored[run_id].get("environment"), fresh.get("environment")),
         ))
@@ -205,7 +206,7 @@ def compare_stored_runs(other_dir: str | Path, budget: str = "full", results_dir
         mine, theirs = load_results(name, budget, results_dir), load_results(name, budget, other_dir)
         for run_id in (r for r in mine if r in theirs):
             where = first_difference(mine[run_id], theirs[run_id])
-            lines.append((name, run_id, _identical(mine[run_id], theirs[run_id], where), where,
+            lines.append((name, run_id, _identical(where, key_changes(mine[run_id], theirs[run_id])), where,
                           same_arithmetic(mine[run_id].get("environment"), theirs[run_id].get("environment"))))
     return pd.DataFrame(lines, columns=RUN_COLUMNS)
 
