@@ -15,6 +15,9 @@
 #
 #     sweeps/mujoco.sh --after PID   # wait for process PID to end first
 #     sweeps/mujoco.sh --dry-run     # print the next run and stop
+#
+# To stop the sweep without losing work (before a session ends): sweeps/park.sh, then commit the
+# checkpoints it lists.
 set -uo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 after="" dry=""
