@@ -51,7 +51,8 @@ for lock in "$results"/*/*.lock; do
   esac
 done
 
-start=$SECONDS
+[ ${#pid_of[@]} -eq 0 ] && echo "no run with a checkpoint is being executed under $results"
+start=$SECONDS parked=0
 while [ ${#pid_of[@]} -gt 0 ]; do
   for run in "${!pid_of[@]}"; do
     pid=${pid_of[$run]}
@@ -60,9 +61,11 @@ while [ ${#pid_of[@]} -gt 0 ]; do
       stop "$pid"
       unset "pid_of[$run]"
       if [ -f "$run.json" ]; then echo "finished $(basename "$run") (its result is written)"
-      elif [ -f "$run.ckpt" ]; then echo "parked $run.ckpt ($(du -h "$run.ckpt" | cut -f1))"
+      elif [ -f "$run.ckpt" ]; then echo "parked $run.ckpt ($(du -h "$run.ckpt" | cut -f1))"; parked=1
       else echo "stopped $(basename "$run") with no checkpoint (it starts again later)"; fi
     fi
   done
   sleep 1
 done
+[ "$parked" = 1 ] && echo "commit the checkpoints: git add $results/*/*.ckpt"
+exit 0

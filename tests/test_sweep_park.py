@@ -53,6 +53,7 @@ def test_park_stops_each_run_after_its_next_checkpoint_and_sb3_runs_at_once(tmp_
         assert f"parked {folder / 'ppo-HalfCheetah-v5-seed0.ckpt'}" in out
         assert "stopped sb3-ppo-HalfCheetah-v5-seed0 (it writes no checkpoint" in out
         assert "manual-gaussian" not in out  # a dead process's claim is nobody's to stop
+        assert out.endswith(f"commit the checkpoints: git add {tmp_path}/*/*.ckpt\n")
     finally:
         for proc in (cnap, sb3):
             proc.kill()
@@ -89,3 +90,9 @@ def test_bad_arguments_are_refused_naming_them(tmp_path):
         assert out.returncode == 2, args
         assert message in out.stderr
     assert os.access(SCRIPT, os.X_OK)
+
+
+def test_park_says_so_when_nothing_is_running(tmp_path):
+    out = subprocess.run(["bash", str(SCRIPT), "--results", str(tmp_path)], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0
+    assert out.stdout == f"no run with a checkpoint is being executed under {tmp_path}\n"
