@@ -34,7 +34,7 @@ stop() {  # end process $1, and wait until it has gone
   kill -KILL "$1" 2>/dev/null
 }
 
-declare -A pid_of before
+declare -A pid_of=() before=()
 for lock in "$results"/*/*.lock; do
   [ -f "$lock" ] || continue
   pid=$(cat "$lock" 2>/dev/null)
