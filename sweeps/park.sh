@@ -41,7 +41,8 @@ for lock in "$results"/*/*.lock; do
   [ -n "$pid" ] && alive "$pid" || continue  # a claim left by a dead process
   run="${lock%.lock}"
   worker=$(ps -o ppid= -p "$pid" | tr -d ' ')
-  if [ -n "$worker" ] && ps -o args= -p "$worker" | grep -q 'mujoco\.sh'; then
+  # -ww: ps would cut the command line at the terminal width, and with it the script name
+  if [ -n "$worker" ] && ps -ww -o args= -p "$worker" | grep -q 'mujoco\.sh'; then
     kill -TERM "$worker" 2>/dev/null  # the worker loop: it would take the next run
   fi
   case "$(basename "$run")" in
