@@ -1,6 +1,6 @@
 """sweeps/park.sh stops the MuJoCo sweep before a session ends without losing its runs' work: it
-stops each run being executed right after that run's next checkpoint, stops a run that writes
-none at once, and leaves claims of dead processes and other folders alone. Runs here are stand-in
+stops each run being executed right after that run's next checkpoint, and its worker; stops a run
+that writes none at once; and leaves claims of dead processes alone. Runs here are stand-in
 processes that hold a claim and write a checkpoint when told."""
 
 import os
