@@ -28,8 +28,10 @@ def available_budget(name: str, results_dir: str | Path = RESULTS_DIR) -> str:
 
 def curve_data(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> dict[str, pd.DataFrame]:
     """``curves``: one line per (environment, row, seed, steps) with the mean return of the last
-    100 training episodes; ``summary``: one line per (environment, row) with ``final`` and
-    ``best-during-training`` over seeds (mean, std, n) and the seeds declared."""
+    100 training episodes; ``seeds``: one line per run, in (environment, row, seed) order, with its
+    ``final``, ``best-during-training`` and ``train_seconds``; ``summary``: one line per
+    (environment, row) with ``final`` and ``best-during-training`` over seeds (mean, std, n) and the
+    seeds declared."""
     budget = available_budget(name, results_dir) if budget is None else check_budget(budget)
     results = load_results(name, budget, results_dir)
     declared: dict[tuple[str, str], int] = {}
@@ -45,6 +47,7 @@ def curve_data(name: str, budget: str | None = None, results_dir: str | Path = R
         per_seed.append({"env": p["env"], "row": p["row"], "seed": p["seed"], "final": result["final"],
                          "best-during-training": result["best-during-training"], "train_seconds": result.get("train_seconds")})
     seeds = pd.DataFrame(per_seed, columns=["env", "row", "seed", "final", "best-during-training", "train_seconds"])
+    seeds = seeds.sort_values(["env", "row", "seed"], kind="stable").reset_index(drop=True)
     lines = []
     for (env, row), n_declared in declared.items():
         mine = seeds[(seeds.env == env) & (seeds.row == row)]
@@ -56,12 +59,22 @@ def curve_data(name: str, budget: str | None = None, results_dir: str | Path = R
         line["minutes per run"] = mine.train_seconds.astype(float).mean() / 60 if len(mine) else np.nan
         lines.append(line)
     out = {"curves": pd.DataFrame(curves, columns=["env", "row", "seed", "steps", "mean_return"]),
-           "summary": pd.DataFrame(lines)}
+           "seeds": seeds, "summary": pd.DataFrame(lines)}
     code = code_summary(results, Path(results_dir) / budget / name)
     verification = latest_verification(name, budget, Path(results_dir))
     for df in out.values():
         df.attrs.update(figure=name, budget=budget, code=code, verification=verification)
     return out
+
+
+def seed_values(data: dict[str, pd.DataFrame], env: str, row: str, metric: str = "final") -> np.ndarray:
+    """``metric`` of each seed of ``row`` on ``env`` in seed order, from :func:`curve_data`'s ``seeds``
+    (a run without the metric, such as a ``best-during-training`` of no finished episode, is left out)."""
+    seeds = data["seeds"]
+    if metric not in ("final", "best-during-training", "train_seconds"):
+        raise ValueError(f"metric={metric!r}: allowed are 'final', 'best-during-training', 'train_seconds'")
+    mine = seeds[(seeds.env == env) & (seeds.row == row)][metric].astype(float)
+    return mine.dropna().to_numpy()
 
 
 def draw(data: dict[str, pd.DataFrame]):
@@ -134,16 +147,10 @@ def claim_verdicts(budget: str | None = None, results_dir: str | Path = RESULTS_
     lines, cache = [], {}
     for claim in CURVE_CLAIMS:
         if claim.figure not in cache:
-            cache[claim.figure] = curve_data(claim.figure, budget, results_dir)["summary"]
-        summary = cache[claim.figure]
-        runs = load_results(claim.figure, summary.attrs["budget"], results_dir)
-
-        def values(row):
-            chosen = sorted((r for r in runs.values() if r["spec"]["params"]["row"] == row and r["spec"]["params"]["env"] == claim.env),
-                            key=lambda r: r["spec"]["params"]["seed"])
-            return np.array([r[metric] for r in chosen if r[metric] is not None], dtype=float)
-
-        better, worse = values(claim.better), values(claim.worse)
+            cache[claim.figure] = curve_data(claim.figure, budget, results_dir)
+        data = cache[claim.figure]
+        summary = data["summary"]
+        better, worse = (seed_values(data, claim.env, row, metric) for row in (claim.better, claim.worse))
         line = {"figure": claim.figure, "env": claim.env, "claim": f"{DISPLAY_NAMES.get(claim.better, claim.better)} "
                 f"{'≈' if claim.similar else '>'} {DISPLAY_NAMES.get(claim.worse, claim.worse)}",
                 "dissertation": claim.quote, "n": f"{len(better)} / {len(worse)}",

@@ -11,7 +11,7 @@ from scipy import stats
 from cnaplib import experiments, report
 from cnaplib.experiments import mujoco
 from cnaplib.figures import welch_interval
-from cnaplib.learning_curves import claim_verdicts, curve_data, save
+from cnaplib.learning_curves import claim_verdicts, curve_data, save, seed_values
 from cnaplib.paper import DISPLAY_NAMES
 from cnaplib.ppo import PPOConfig, Rollout, make_batch, ppo_loss
 
@@ -167,6 +167,26 @@ def test_claim_verdicts_on_made_up_seed_values(tmp_path):
     assert verdict["HumanoidStandup-v5"] == {"CNAP-R Manual-Gaussian > PPO Baseline": "not shown", "CNAP-R Reuse-Policy ≈ PPO Baseline": "consistent"}
     humanoid = claims.loc[("Humanoid-v5", "CNAP-R Manual-Gaussian > PPO Baseline")]
     assert humanoid["n"] == "5 / 5" and humanoid["low"] > 0 and 80 < humanoid["difference"] < 120
+
+
+def test_seed_values_are_one_rows_runs_in_seed_order(tmp_path):
+    """Written in reverse seed order, read back in seed order; a missing metric is left out."""
+    from cnaplib.experiments.store import result_path, write_result
+
+    runs = [r for r in experiments.runs_of("figure-4.4.3", "full") if r.params["env"] == "HalfCheetah-v5"
+            and r.params["row"] in ("ppo", "manual-gaussian")]
+    for run in sorted(runs, key=lambda r: -r.params["seed"]):
+        seed, row = run.params["seed"], run.params["row"]
+        final = 10.0 * seed + (1000.0 if row == "ppo" else 0.0)
+        record = {"spec": run.to_dict(), "final": final, "best-during-training": None if seed == 2 else final,
+                  "curve": {"steps": [2048], "mean_return": [final]}, "train": {"episode_returns": [final]}}
+        write_result(result_path("figure-4.4.3", "full", run.run_id, tmp_path), record)
+    data = curve_data("figure-4.4.3", "full", tmp_path)
+    assert seed_values(data, "HalfCheetah-v5", "ppo").tolist() == [1000.0, 1010.0, 1020.0, 1030.0, 1040.0]
+    assert seed_values(data, "HalfCheetah-v5", "manual-gaussian", "best-during-training").tolist() == [0.0, 10.0, 30.0, 40.0]
+    assert seed_values(data, "HalfCheetah-v5", "reuse-policy").size == 0  # declared, not run
+    with pytest.raises(ValueError, match="metric='mean'"):
+        seed_values(data, "HalfCheetah-v5", "ppo", "mean")
 
 
 def test_table_4_4_shows_cells_still_filling_but_judges_only_complete_ones(tmp_path):
