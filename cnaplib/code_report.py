@@ -88,6 +88,12 @@ def describe(summary: dict, verification: dict | None = None, experiment: str | 
         elsewhere = sum(not o.get("identical") and o.get("hardware") == "other" for o in outcomes)
         if elsewhere:
             text += f" ({elsewhere} rerun on a machine that rounds otherwise than the stored run's, where bit for bit cannot hold)"
+        # a stored run older than the arithmetic record may come from another kind of machine: say so, do not decide
+        unknown = sum(not o.get("identical") and o.get("first_difference") is not None and o.get("hardware") == "unrecorded"
+                      for o in outcomes)
+        if unknown:
+            text += (f" ({unknown} {'differs' if unknown == 1 else 'differ'} from a stored run that did not record its machine's arithmetic: "
+                     "another kind of machine can explain that)")
     elif summary["current"] < n and experiment:
         names = [experiment] if isinstance(experiment, str) else list(experiment)
         commands = " and ".join(f"`python -m cnaplib verify {name}`" for name in names)

@@ -143,6 +143,9 @@ def test_describe_reports_the_latest_verification():
     )
     entry["outcomes"].append({"identical": False, "first_difference": None, "key_changes": ["+compiled_planning"]})
     assert describe(summary, entry).endswith("1 of 3 sampled runs identical (of the 2 that differ, 1 only in keys the earlier code did not record)")
+    entry["outcomes"][1]["hardware"] = "unrecorded"  # as a stored run made before results recorded their arithmetic
+    assert describe(summary, entry).endswith("only in keys the earlier code did not record) (1 differs from a stored run that "
+                                             "did not record its machine's arithmetic: another kind of machine can explain that)")
     assert describe(code_summary({}, None)) == "code: no results"
 
 
