@@ -189,6 +189,8 @@ def _verify(args) -> int:
         if o.key_changes:
             verdict += f" (keys only in the rerun: {', '.join(k[1:] for k in o.key_changes if k[0] == '+') or '-'}; " \
                        f"only stored: {', '.join(k[1:] for k in o.key_changes if k[0] == '-') or '-'})"
+        if o.moved:
+            verdict += "; moved: " + ", ".join(f"{k} {a:.6g} -> {b:.6g}" for k, (a, b) in o.moved.items())
         if not o.identical and o.hardware != "same":
             verdict += (" (rerun on a machine of other arithmetic than the stored run's: bit for bit is not to be expected)"
                         if o.hardware == "other" else " (the stored run did not record its machine's arithmetic)")

@@ -11,7 +11,8 @@ from cnaplib.__main__ import main
 from cnaplib.code_report import code_summary, describe, latest_verification
 from cnaplib.experiments import load_results, reproduce, verify
 from cnaplib.experiments.provenance import PRESENTATION, code_identity, source_fingerprint
-from cnaplib.experiments.verify import RUN_COLUMNS, compare_stored_runs, first_difference, key_changes, verification_log
+from cnaplib.experiments.verify import (RUN_COLUMNS, compare_stored_runs, first_difference, key_changes, moved_numbers,
+                                       verification_log)
 from cnaplib.io import read_json
 from fixtures_table_4_1 import small_table_4_1, tiny_executor  # noqa: F401 (pytest fixtures)
 from toy_experiment import toy  # noqa: F401 (pytest fixture)
@@ -28,6 +29,16 @@ def test_first_difference_names_the_key_and_ignores_only_times_and_provenance():
     assert first_difference({"a": 1}, {"a": 1.0}) == "a"  # an int became a float
     assert first_difference({"a": 1}, {"a": 1, "b": 1}) is None  # a new key is no value that differs
     assert key_changes({"a": 1, "t": {"x": 1}}, {"b": 1, "t": {"x": 1, "y": 2}}) == ["-a", "+b", "+t.y"]
+
+
+def test_moved_numbers_are_the_headline_numbers_a_rerun_changed():
+    stored = {"final": 609.8, "best": 615.0, "n": 3, "ok": True, "nan": float("nan"), "curve": [1.0],
+              "train_seconds": 10.0, "wall_seconds": 1.0, "only_stored": 1.0}
+    fresh = {"final": 640.1, "best": 615.0, "n": 4, "ok": False, "nan": float("nan"), "curve": [2.0],
+             "train_seconds": 20.0, "wall_seconds": 2.0}
+    # times, flags, lists, equal values (NaN equals NaN) and one-sided keys are no moved headline
+    assert moved_numbers(stored, fresh) == {"final": [609.8, 640.1], "n": [3, 4]}
+    assert moved_numbers(stored, stored) == {}
 
 
 def test_verify_finds_identical_reruns_and_logs_them(tmp_path, toy):
@@ -50,6 +61,9 @@ def test_verify_finds_a_changed_result(tmp_path, toy):
     (outcome,) = verify("toy", 1, "quick", tmp_path, runs="x2", progress=False)
     assert not outcome.identical and outcome.first_difference == "per_item[0]"
     assert (outcome.stored_value, outcome.fresh_value) == (5, 4)
+    assert outcome.moved == {}  # the toy's one number sits in a list
+    (entry,) = verification_log("toy", "quick", tmp_path)
+    assert entry["outcomes"][0]["moved"] == {}
 
 
 def test_compare_stored_runs_counts_the_runs_two_stores_share_bit_for_bit(tmp_path, toy):

@@ -16,7 +16,7 @@ import fnmatch
 import math
 import random
 import tempfile
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..io import atomic_write_json, read_json
@@ -116,6 +116,9 @@ class VerifyOutcome:
     """'same' or 'other' arithmetic of the rerun's machine against the stored run's (their
     ``environment.arithmetic_probe``, :mod:`cnaplib.experiments.hardware`); 'unrecorded' where the
     stored run did not record it. On 'other' hardware bit for bit is not to be expected."""
+    moved: dict = field(default_factory=dict)
+    """the result's top-level numbers that the rerun changed, ``{key: [stored, rerun]}`` (e.g.
+    ``{'final': [609.8, 640.1]}``): how far a differing rerun moved the headline, kept in the log"""
 
 
 def _value_at(result, where: str | None):
@@ -129,6 +132,15 @@ def _value_at(result, where: str | None):
         except (KeyError, IndexError, ValueError, TypeError):
             return None
     return node if isinstance(node, (int, float, str, bool)) or node is None else type(node).__name__
+
+
+def moved_numbers(stored: dict, fresh: dict) -> dict:
+    """The top-level numbers (not times) both results hold that differ: ``{key: [stored, fresh]}``."""
+    def number(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+    a, b = comparable(stored), comparable(fresh)
+    return {k: [a[k], b[k]] for k in sorted(set(a) & set(b))
+            if number(a[k]) and number(b[k]) and first_difference(a[k], b[k]) is not None}
 
 
 def _identical(where: str | None, changes: list[str]) -> bool:
@@ -178,6 +190,7 @@ def verify(
             run_id, _identical(where, changes), where, _value_at(stored[run_id], where), _value_at(fresh, where),
             stored[run_id].get("code"), round(summary.seconds, 3), changes,
             same_arithmetic(stored[run_id].get("environment"), fresh.get("environment")),
+            moved_numbers(stored[run_id], fresh),
         ))
     if log:
         _append_log(Path(results_dir) / budget / name, outcomes)
