@@ -541,12 +541,21 @@ PROGRESS_COLUMNS = ["experiment", "setting", "runs", "done", "running", "resumab
 """one line per setting (a run id without its seed) of :func:`progress`"""
 
 
+def run_seconds(result: dict) -> float:
+    """How long a finished run took: its process's ``wall_seconds``, or, where it reports a longer
+    ``train_seconds`` (a MuJoCo run resumed from a checkpoint: its training over every process),
+    that one; NaN where it records neither."""
+    times = [float(result[k]) for k in ("wall_seconds", "train_seconds")
+             if isinstance(result.get(k), (int, float)) and not isinstance(result.get(k), bool)]
+    return max(times) if times else math.nan
+
+
 def progress(budget: str = "full", results_dir: str | Path = RESULTS_DIR, names=None) -> pd.DataFrame:
     """How far each experiment's sweep has come: per setting, the runs declared, finished, running
     now (a lock whose process is alive), stopped with a checkpoint to resume from
     (:mod:`cnaplib.checkpoints`) and made by the current code, the run time the finished
-    ones took, and the time the rest would take at their setting's mean (NaN for a setting with
-    no finished run to time it by). Times are as the runs took them, beside whatever else ran.
+    ones took (:func:`run_seconds`: a resumed run's time over all its processes), and the time the
+    rest would take at their setting's mean (NaN for a setting with no finished run to time it by). Times are as the runs took them, beside whatever else ran.
     ``attrs['verified']``: experiment -> (identical, sampled) of its verifications at the current code."""
     check_budget(budget)
     current, rows, verified = source_fingerprint(), [], {}
@@ -560,7 +569,7 @@ def progress(budget: str = "full", results_dir: str | Path = RESULTS_DIR, names=
             settings.setdefault(re.sub(r"-seed\d+", "", run.run_id), []).append(run.run_id)
         for setting, ids in settings.items():
             done = [results[i] for i in ids if i in results]
-            seconds = [float(r.get("wall_seconds", math.nan)) for r in done]
+            seconds = [run_seconds(r) for r in done]
             waiting = [result_path(name, budget, i, results_dir) for i in ids if i not in results]
             live = [(pid := owner_of(path)) is not None and pid_alive(pid) for path in waiting]
             resumable = sum(not on and path.with_suffix(CHECKPOINT_SUFFIX).exists() for path, on in zip(waiting, live))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 
 import pytest
@@ -10,7 +11,7 @@ import pytest
 from cnaplib.__main__ import main
 from cnaplib.experiments import EXPERIMENTS, Experiment, RunSpec, reproduce, result_path
 from cnaplib.experiments.store import lock_path, try_claim
-from cnaplib.report import PROGRESS_COLUMNS, format_progress, progress
+from cnaplib.report import PROGRESS_COLUMNS, format_progress, progress, run_seconds
 
 
 def _runs(budget):
@@ -51,6 +52,19 @@ def test_progress_counts_finished_running_and_left_per_setting(tmp_path, seeded)
     assert "1 runs of settings not timed yet" not in text and "3 runs of settings not timed yet" in text
     rows = {line.split()[0]: line.split()[1:] for line in text.split("seeded: ")[1].splitlines()[1:3]}
     assert rows["a"][:3] == ["2/3", "1", "0"] and rows["b"] == ["0/3", "0", "1", "?", "?"]
+
+
+def test_a_resumed_run_is_timed_over_all_its_processes(tmp_path, seeded):
+    assert run_seconds({"wall_seconds": 63.4, "train_seconds": 4010.9}) == 4010.9  # resumed near its end
+    assert run_seconds({"wall_seconds": 90.0, "train_seconds": 80.0}) == 90.0  # a run of one process
+    assert run_seconds({"wall_seconds": 5}) == 5.0
+    assert math.isnan(run_seconds({"train_seconds": None})) and math.isnan(run_seconds({}))  # nothing to time it by
+    reproduce("seeded", "quick", tmp_path, progress=False, run_ids=["a-seed0"])
+    path = result_path("seeded", "quick", "a-seed0", tmp_path)
+    result = json.loads(path.read_text())
+    path.write_text(json.dumps({**result, "train_seconds": 1000.0}))
+    a = progress("quick", tmp_path, names=["seeded"]).set_index("setting").loc["a"]
+    assert a["mean_run_seconds"] == 1000.0 and a["left_seconds"] == 2000.0
 
 
 def test_a_finished_sweep_has_nothing_left_and_unstarted_ones_are_listed(tmp_path, seeded):
