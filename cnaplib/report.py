@@ -555,7 +555,8 @@ def progress(budget: str = "full", results_dir: str | Path = RESULTS_DIR, names=
     now (a lock whose process is alive), stopped with a checkpoint to resume from
     (:mod:`cnaplib.checkpoints`) and made by the current code, the run time the finished
     ones took (:func:`run_seconds`: a resumed run's time over all its processes), and the time the
-    rest would take at their setting's mean (NaN for a setting with no finished run to time it by). Times are as the runs took them, beside whatever else ran.
+    rest would take at their setting's mean (NaN for a setting with no finished run to time it by).
+    Times are as the runs took them, beside whatever else ran.
     ``attrs['verified']``: experiment -> (identical, sampled) of its verifications at the current code."""
     check_budget(budget)
     current, rows, verified = source_fingerprint(), [], {}

@@ -9,7 +9,7 @@ import pytest
 from cnaplib import report
 from cnaplib.__main__ import main
 from cnaplib.code_report import code_summary, describe, latest_verification
-from cnaplib.experiments import load_results, reproduce, verify
+from cnaplib.experiments import EXPERIMENTS, Experiment, RunSpec, load_results, reproduce, verify
 from cnaplib.experiments.provenance import PRESENTATION, code_identity, source_fingerprint
 from cnaplib.experiments.verify import (RUN_COLUMNS, compare_stored_runs, first_difference, key_changes, moved_numbers,
                                        verification_log)
@@ -108,6 +108,21 @@ def test_verify_tells_new_keys_from_changed_values(tmp_path, toy, capsys):
     assert not outcome.identical and outcome.first_difference is None and outcome.key_changes == ["-old_key"]
     assert main(["verify", "toy", "--runs", "x1", "--budget", "quick", "--results-dir", str(tmp_path), "--quiet"]) == 1
     assert "x1: DIFFERENT keys, every value both hold identical (keys only in the rerun: -; only stored: old_key)" in capsys.readouterr().out
+
+
+def _one_run(budget):
+    return [RunSpec("headline", "x1", {"x": 1})]
+
+
+def test_verify_cli_prints_how_far_a_differing_rerun_moved_the_headline(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(EXPERIMENTS, "headline", Experiment("headline", (), _one_run, lambda run: {"final": float(run.params["x"])},
+                                                            result_keys=("final",)))
+    reproduce("headline", "quick", tmp_path, progress=False)
+    path = tmp_path / "quick" / "headline" / "x1.json"
+    path.write_text(json.dumps({**read_json(path), "final": 1.5}))
+    assert main(["verify", "headline", "--budget", "quick", "--results-dir", str(tmp_path), "--quiet"]) == 1
+    assert "x1: DIFFERENT at final: stored 1.5, rerun 1.0; moved: final 1.5 -> 1" in capsys.readouterr().out
+    assert verification_log("headline", "quick", tmp_path)[-1]["outcomes"][0]["moved"] == {"final": [1.5, 1.0]}
 
 
 def test_verify_with_nothing_to_verify_is_a_usage_error(tmp_path, toy, capsys):
