@@ -26,6 +26,7 @@ from .code_report import code_summary, describe, latest_verification
 from .experiments import EXPERIMENTS, RESULTS_DIR, check_budget, get_experiment, load_results, result_path, runs_of, source_fingerprint
 from .checkpoints import CHECKPOINT_SUFFIX
 from .experiments.store import owner_of
+from .experiments.verify import is_number
 from .io import pid_alive
 from .paper import DISPLAY_NAMES, PAPER
 from .paper import TABLES as PAPER_TABLES
@@ -545,8 +546,7 @@ def run_seconds(result: dict) -> float:
     """How long a finished run took: its process's ``wall_seconds``, or, where it reports a longer
     ``train_seconds`` (a MuJoCo run resumed from a checkpoint: its training over every process),
     that one; NaN where it records neither."""
-    times = [float(result[k]) for k in ("wall_seconds", "train_seconds")
-             if isinstance(result.get(k), (int, float)) and not isinstance(result.get(k), bool)]
+    times = [float(result[k]) for k in ("wall_seconds", "train_seconds") if is_number(result.get(k))]
     return max(times) if times else math.nan
 
 

@@ -134,13 +134,16 @@ def _value_at(result, where: str | None):
     return node if isinstance(node, (int, float, str, bool)) or node is None else type(node).__name__
 
 
+def is_number(value) -> bool:
+    """An int or float of a result, not a flag (``True`` is an int to Python)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def moved_numbers(stored: dict, fresh: dict) -> dict:
     """The top-level numbers (not times) both results hold that differ: ``{key: [stored, fresh]}``."""
-    def number(v):
-        return isinstance(v, (int, float)) and not isinstance(v, bool)
     a, b = comparable(stored), comparable(fresh)
     return {k: [a[k], b[k]] for k in sorted(set(a) & set(b))
-            if number(a[k]) and number(b[k]) and first_difference(a[k], b[k]) is not None}
+            if is_number(a[k]) and is_number(b[k]) and first_difference(a[k], b[k]) is not None}
 
 
 def _identical(where: str | None, changes: list[str]) -> bool:
