@@ -48,13 +48,14 @@ DEFAULT_SIZE = (320, 240)
 TRACKING_CAMERAS = {
     "Swimmer-v5": {"distance": 5.0, "elevation": -45.0},
     "HalfCheetah-v5": {"distance": 4.0, "elevation": -15.0},
-    "Humanoid-v5": {"distance": 4.5, "elevation": -15.0},
-    "HumanoidStandup-v5": {"distance": 4.5, "elevation": -15.0},
+    "Humanoid-v5": {"distance": 3.0, "elevation": -15.0},
+    "HumanoidStandup-v5": {"distance": 2.5, "elevation": -20.0},
 }
 """per task, a free camera that :func:`play_episode` aims at the robot's torso before every frame:
 gymnasium's default cameras stay where the episode started (a HalfCheetah that runs 12 m leaves
 their picture), and MuJoCo's own tracking camera follows through a filter updated only when a
-frame is drawn, so it lags far behind when only a few frames are"""
+frame is drawn, so it lags far behind when only a few frames are. The Humanoids are filmed close
+(a lying one closer, and from higher up), so that a frame 240 pixels wide shows their limbs"""
 ROOT_COORDINATES = {
     "Swimmer-v5": {"x": 0},
     "HalfCheetah-v5": {"x": 0, "pitch": 2},
