@@ -96,6 +96,8 @@ class Episode:
     robot's root first: :data:`ROOT_COORDINATES`), to measure what the frames show"""
     dt: float = float("nan")
     """seconds of simulated time per step"""
+    observations: np.ndarray | None = None
+    """(length, obs_dim) the raw observation (before the normaliser) each action was chosen on"""
 
 
 # ------------------------------------------------------------------------------- checks
@@ -176,7 +178,7 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
     env = gym.make(env_id, **kwargs)
     dt = float(env.unwrapped.dt)
     device, was_training = _device(agent), getattr(agent, "training", False)
-    frames, frame_steps, rewards, actions, qpos = ([] if render else None), [], [], [], []
+    frames, frame_steps, rewards, actions, qpos, observations = ([] if render else None), [], [], [], [], []
     terminated = False
 
     def snap(step: int) -> None:
@@ -200,6 +202,7 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
             qpos.append(env.unwrapped.data.qpos.copy())
             snap(0)
             for step in range(1, max_steps + 1):
+                observations.append(np.array(obs, dtype=np.float64, copy=True))
                 x = normaliser.normalise_frozen(obs) if normaliser is not None else np.asarray(obs)
                 dist, _ = agent.policy_and_value(torch.as_tensor(x, dtype=torch.float32, device=device)[None])
                 action = dist.mode[0].cpu().numpy()
@@ -219,7 +222,7 @@ def play_episode(agent, normaliser, env_id: str, env_kwargs: Mapping | None = No
     actions = np.stack(actions).astype(np.int64).reshape(len(actions), -1)
     rewards = np.asarray(rewards, dtype=np.float64)
     return Episode(frames, rewards, actions, float(rewards.sum()), len(rewards),
-                   frame_steps if render else [], bool(terminated), np.stack(qpos), dt)
+                   frame_steps if render else [], bool(terminated), np.stack(qpos), dt, np.stack(observations))
 
 
 def equal_interval_indices(n_frames: int, n: int) -> list[int]:

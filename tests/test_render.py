@@ -107,6 +107,19 @@ def test_an_episode_records_the_positions_its_rewards_come_from(ppo):
     env.close()
 
 
+def test_an_episode_records_the_observations_its_actions_were_chosen_on(ppo):
+    import gymnasium as gym
+
+    agent, normaliser, env_id, env_kwargs = ppo
+    played = render.play_episode(*ppo, seed=5, max_steps=STEPS, render=False)
+    first, _ = gym.make(env_id, **env_kwargs).reset(seed=5)
+    assert played.observations.shape == (STEPS, agent.obs_dim)
+    np.testing.assert_array_equal(played.observations[0], first)
+    with torch.inference_mode():  # PPO's greedy action is a function of the observation alone
+        dist, _ = agent.policy_and_value(torch.as_tensor(normaliser.normalise_frozen(played.observations), dtype=torch.float32))
+    np.testing.assert_array_equal(dist.mode.numpy(), played.actions)
+
+
 def test_body_motion_reads_the_root_coordinates_of_each_task():
     q = np.zeros((5, 24))
     q[:, 0] = [0.0, 0.1, 0.3, 0.6, 1.0]  # forward
