@@ -138,8 +138,11 @@ def claim_verdicts(budget: str | None = None, results_dir: str | Path = RESULTS_
 
     Per claim: our mean ``metric`` of both rows, the difference ``better - worse`` with Welch's
     t-interval over seeds, the seeds of each, and a verdict: *reproduced* (the interval lies above
-    0), *reversed* (below 0), *not shown* (it covers 0); for a claim of no difference,
-    *consistent* where the interval covers 0; *too few seeds* under 2 seeds a row.
+    0), *reversed* (below 0), *not shown* (it covers 0); *too few seeds* under 2 seeds a row. A
+    claim of no difference is an equivalence test with the margin ``m = claim.margin x |baseline
+    mean|``: *consistent* where the whole interval lies within ``[-m, m]``, *reversed* where it lies
+    below ``-m``, *not shown (CNAP better)* where above ``m``, else *not shown*: an interval that
+    covers 0 only because it is wide says nothing about whether the two end alike.
     """
     from .figures import welch_interval
     from .paper import CURVE_CLAIMS
@@ -156,14 +159,17 @@ def claim_verdicts(budget: str | None = None, results_dir: str | Path = RESULTS_
                 "dissertation": claim.quote, "n": f"{len(better)} / {len(worse)}",
                 "ours": better.mean() if len(better) else np.nan, "baseline": worse.mean() if len(worse) else np.nan,
                 "difference": better.mean() - worse.mean() if len(better) and len(worse) else np.nan,
-                "low": np.nan, "high": np.nan, "budget": summary.attrs["budget"]}
+                "low": np.nan, "high": np.nan, "budget": summary.attrs["budget"],
+                "margin": claim.margin * abs(worse.mean()) if claim.similar and len(worse) else np.nan}
         if len(better) < 2 or len(worse) < 2:
             line["verdict"] = "too few seeds"
         else:
             line["low"], line["high"] = welch_interval(better, worse, confidence)
             covers = line["low"] <= 0 <= line["high"]
             if claim.similar:
-                line["verdict"] = "consistent" if covers else "reversed" if line["high"] < 0 else "not shown (CNAP better)"
+                m = line["margin"]
+                line["verdict"] = ("consistent" if -m <= line["low"] and line["high"] <= m else "reversed" if line["high"] < -m
+                                   else "not shown (CNAP better)" if line["low"] > m else "not shown")
             else:
                 line["verdict"] = "not shown" if covers else "reproduced" if line["low"] > 0 else "reversed"
         lines.append(line)

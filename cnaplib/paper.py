@@ -274,7 +274,8 @@ FIGURE_READINGS: dict[str, dict[str, float | str]] = {
 @dataclass(frozen=True)
 class CurveClaim:
     """One comparison the dissertation's text draws from a learning-curve figure of section 4.4:
-    row ``better`` ends above row ``worse`` on ``env`` (or, with ``similar``, the two end alike)."""
+    row ``better`` ends above row ``worse`` on ``env`` (or, with ``similar``, the two end alike:
+    their difference lies within ``margin`` times the ``worse`` row's mean, either way)."""
 
     figure: str
     env: str
@@ -283,6 +284,9 @@ class CurveClaim:
     quote: str
     """the dissertation's words"""
     similar: bool = False
+    margin: float = 0.1
+    """for a ``similar`` claim: how far apart two rows may end and still be alike, as a share of
+    the baseline's mean (10%: "not much benefit" read as less than a tenth of the baseline)"""
 
 
 CURVE_CLAIMS: tuple[CurveClaim, ...] = (

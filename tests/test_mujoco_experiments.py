@@ -169,6 +169,30 @@ def test_claim_verdicts_on_made_up_seed_values(tmp_path):
     assert humanoid["n"] == "5 / 5" and humanoid["low"] > 0 and 80 < humanoid["difference"] < 120
 
 
+@pytest.mark.parametrize("shift, noise, expected", [
+    (0.0, 5.0, "consistent"),                    # the interval lies within 10% of PPO's mean (5,000)
+    (1_000.0, 5.0, "consistent"),                # a difference, but inside the margin: alike
+    (0.0, 10_000.0, "not shown"),                # covers 0 only because it is wide
+    (-20_000.0, 5.0, "reversed"),                # below the margin
+    (20_000.0, 5.0, "not shown (CNAP better)"),  # above it
+])
+def test_a_claim_of_no_difference_needs_its_interval_inside_the_margin(tmp_path, shift, noise, expected):
+    from cnaplib.experiments.store import result_path, write_result
+
+    rng = np.random.default_rng(1)
+    for run in experiments.runs_of("figure-4.4.4", "full"):
+        p = run.params
+        if p["env"] != "HumanoidStandup-v5" or p["row"] not in ("ppo", "reuse-policy"):
+            continue
+        final = 50_000.0 + rng.normal(0, 5.0) + (shift + rng.normal(0, noise) if p["row"] == "reuse-policy" else 0.0)
+        record = {"spec": run.to_dict(), "final": final, "best-during-training": final,
+                  "curve": {"steps": [2048], "mean_return": [final]}, "train": {"episode_returns": [final]}}
+        write_result(result_path("figure-4.4.4", "full", run.run_id, tmp_path), record)
+    claim = claim_verdicts("full", tmp_path).set_index(["env", "claim"]).loc[("HumanoidStandup-v5", "CNAP-R Reuse-Policy ≈ PPO Baseline")]
+    assert claim["margin"] == pytest.approx(5_000.0, rel=1e-3) and claim["n"] == "5 / 5"
+    assert claim["verdict"] == expected, (claim["low"], claim["high"])
+
+
 def test_seed_values_are_one_rows_runs_in_seed_order(tmp_path):
     """Written in reverse seed order, read back in seed order; a missing metric is left out."""
     from cnaplib.experiments.store import result_path, write_result
