@@ -37,10 +37,10 @@ at most ``4 tol`` wide, else *inconclusive* (the refinement: an interval wide en
 almost any band says nothing). Tolerances (:data:`TOLERANCES`): 1 accuracy point, as the
 dissertation's own standard error of a mean over 40 graphs (std 2-7 points) is 0.3-1 point;
 0.05 R², as the dissertation reads "R² ~ 0.85" and "~ 1.0" off a figure. Curve claims map
-:func:`~cnaplib.learning_curves.claim_verdicts`'s words (for the one claim of no difference, an
-equivalence test: *consistent* only where the whole interval lies within 10% of PPO's mean): reproduced and consistent -> reproduced;
-reversed and not shown (CNAP better) -> not reproduced; not shown and too few seeds ->
-inconclusive. Any claim with fewer than 2 values an arm has no interval: *inconclusive*; with no
+:func:`~cnaplib.learning_curves.claim_verdicts`'s words: reproduced and consistent -> reproduced
+(*consistent*: the one claim of no difference, an equivalence test that needs the whole interval
+within 10% of PPO's mean); reversed and not shown (CNAP better) -> not reproduced; not shown and
+too few seeds -> inconclusive. Any claim with fewer than 2 values an arm has no interval: *inconclusive*; with no
 results at all ``n = 0`` and ``ours`` NaN.
 
 ``n`` counts a claim's values: test graphs, or seeds (for a comparison, those of the smaller arm).

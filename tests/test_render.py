@@ -115,9 +115,10 @@ def test_an_episode_records_the_observations_its_actions_were_chosen_on(ppo):
     first, _ = gym.make(env_id, **env_kwargs).reset(seed=5)
     assert played.observations.shape == (STEPS, agent.obs_dim)
     np.testing.assert_array_equal(played.observations[0], first)
-    with torch.inference_mode():  # PPO's greedy action is a function of the observation alone
-        dist, _ = agent.policy_and_value(torch.as_tensor(normaliser.normalise_frozen(played.observations), dtype=torch.float32))
-    np.testing.assert_array_equal(dist.mode.numpy(), played.actions)
+    with torch.inference_mode():  # PPO's greedy action is a function of the observation alone (one at a time, as played)
+        replayed = [agent.policy_and_value(torch.as_tensor(normaliser.normalise_frozen(obs), dtype=torch.float32)[None])[0].mode[0].numpy()
+                    for obs in played.observations]
+    np.testing.assert_array_equal(np.stack(replayed), played.actions)
 
 
 def test_body_motion_reads_the_root_coordinates_of_each_task():
