@@ -13,6 +13,13 @@
 # started at ($SWEEP_WORKTREE, default /tmp/cnap-sweep-<commit>), so editing the library while the
 # sweep runs changes nothing under it; a checkpoint only resumes under the code that wrote it.
 #
+# A checkpoint also resumes only on the kind of machine that wrote it: a run begun on one kind and
+# finished on another would record only the second and repeat on neither (cnaplib/experiments/
+# hardware.py). The worker writes the machine's arithmetic probe beside each run it starts
+# (<run_id>.ckpt.machine, committed with the checkpoint by park.sh's instructions) and passes over
+# a run whose checkpoint was written on another kind, leaving it for a session on that kind;
+# SWEEP_RESTART_OTHER_MACHINE=1 instead sets such a checkpoint aside and starts the run afresh.
+#
 #     sweeps/mujoco.sh --after PID   # wait for process PID to end first
 #     sweeps/mujoco.sh --dry-run     # print the next run and stop
 #
@@ -36,9 +43,13 @@ if [ -z "$dry" ] && [ ! -d "$worktree" ]; then
 fi
 [ -n "$after" ] && while kill -0 "$after" 2>/dev/null; do sleep 30; done
 export MUJOCO_GL=egl CNAP_THREADS=1 OMP_NUM_THREADS=1
+probe=$("$python" -c 'from cnaplib.experiments.hardware import arithmetic_probe; print(arithmetic_probe())') || exit 1
 
 experiment_of() {
   case "$1" in *-Swimmer-v5-*) echo figure-4.4.2 ;; *-HalfCheetah-v5-*) echo figure-4.4.3 ;; *) echo figure-4.4.4 ;; esac
+}
+same_machine() {  # whether checkpoint $1 is absent, or was written on a machine with this one's probe
+  [ ! -f "$1" ] || [ "$(cat "$1.machine" 2>/dev/null)" = "$probe" ]
 }
 next_run() {  # the first id of the order with no result and no live claim
   local id exp pid
@@ -48,6 +59,10 @@ next_run() {  # the first id of the order with no result and no live claim
     [ -f "$results/full/$exp/$id.json" ] && continue
     pid=$(cat "$results/full/$exp/$id.lock" 2>/dev/null)
     [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null && continue
+    if ! same_machine "$results/full/$exp/$id.ckpt"; then
+      [ "${SWEEP_RESTART_OTHER_MACHINE:-}" = 1 ] || continue
+      mv "$results/full/$exp/$id.ckpt" "$results/full/$exp/$id.ckpt.other-machine"
+    fi
     echo "$id"; return
   done < "$order"
 }
@@ -58,7 +73,10 @@ while true; do
   exp=$(experiment_of "$id")
   if [ -n "$dry" ]; then echo "next: $exp $id (from $worktree)"; exit 0; fi
   echo "$(date -u +%FT%T) start $exp $id"
+  ckpt="$results/full/$exp/$id.ckpt"
+  echo "$probe" > "$ckpt.machine"
   (cd "$worktree" && "$python" -m cnaplib reproduce "$exp" --budget full --runs "$id" --results-dir "$results" --quiet)
   echo "$(date -u +%FT%T) end $exp $id rc=$?"
+  [ -f "$ckpt" ] || rm -f "$ckpt.machine"  # finished (or refused): no checkpoint to describe
   sleep 5  # a run refused at once (claimed meanwhile, say) must not spin
 done

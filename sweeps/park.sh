@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Stop the MuJoCo sweep without losing what its runs have done, before a session ends:
 #
-#     sweeps/park.sh && git add results/full/*/*.ckpt && git commit -m "Park the sweep"
+#     sweeps/park.sh && git add results/full/*/*.ckpt results/full/*/*.ckpt.machine && git commit -m "Park the sweep"
 #
 # A fresh clone has none of the files git ignores, so a run stopped midway would start again from
 # zero there. This script stops the workers (sweeps/mujoco.sh) of every run being executed, so
@@ -68,5 +68,5 @@ while [ ${#pid_of[@]} -gt 0 ]; do
   done
   sleep 1
 done
-[ "$parked" = 1 ] && echo "commit the checkpoints: git add $results/*/*.ckpt"
+[ "$parked" = 1 ] && echo "commit the checkpoints and the machine each was written on: git add $results/*/*.ckpt $results/*/*.ckpt.machine"
 exit 0
