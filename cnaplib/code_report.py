@@ -44,7 +44,31 @@ def code_summary(results: dict[str, dict], folder: Path) -> dict:
             n_current += 1
         else:
             other[_commit(code)] += 1
-    return {"n": len(results), "current": n_current, "other": dict(other), "unrecorded": dict(legacy)}
+    return {"n": len(results), "current": n_current, "other": dict(other), "unrecorded": dict(legacy),
+            "machines": dict(machine_counts(results))}
+
+
+def machine_counts(results: dict[str, dict]) -> Counter:
+    """How many results each kind of machine made: 'AVX2 (probe acb880ba)' (the vector instructions
+    and the first digits of :func:`cnaplib.experiments.hardware.arithmetic_probe`), or
+    'unrecorded' for a result older than that record."""
+    def kind(result: dict) -> str:
+        env = result.get("environment") or {}
+        probe = env.get("arithmetic_probe")
+        return "unrecorded" if probe is None else f"{env.get('cpu_capability', '?')} (probe {probe[:8]})"
+    return Counter(kind(r) for r in results.values())
+
+
+def describe_machines(machines: dict[str, int]) -> str:
+    """'' where one kind of machine made every result, else one clause naming each kind and its count:
+    results of one seed made on two kinds do not repeat each other bit for bit (book/appendix_provenance.md)."""
+    if len(machines) < 2:
+        return ""
+    recorded = sorted((k for k in machines if k != "unrecorded"), key=lambda k: -machines[k])
+    parts = [f"{machines[k]} on {k}" for k in recorded]
+    if "unrecorded" in machines:
+        parts.append(f"{machines['unrecorded']} on a machine not recorded")
+    return "machines: " + ", ".join(parts)
 
 
 def latest_verification(name: str, budget: str, results_dir: Path, fingerprint: str | None = None) -> dict | None:
@@ -78,6 +102,9 @@ def describe(summary: dict, verification: dict | None = None, experiment: str | 
             where = f"files first committed in {commits}" if set(unrecorded) != {UNCOMMITTED} else "files not in git"
             parts.append(f"{sum(unrecorded.values())} by earlier code that was not recorded ({where})")
         text = f"code: of {n} results, " + "; ".join(parts)
+    machines = describe_machines(summary.get("machines", {}))
+    if machines:  # one seed made on two kinds would not repeat bit for bit: the reader should know
+        text += f"; {machines}"
     if verification is not None:
         outcomes = verification.get("outcomes", [])
         same = sum(bool(o.get("identical")) for o in outcomes)

@@ -17,8 +17,9 @@
 # finished on another would record only the second and repeat on neither (cnaplib/experiments/
 # hardware.py). The worker writes the machine's arithmetic probe beside each run it starts
 # (<run_id>.ckpt.machine, committed with the checkpoint by park.sh's instructions) and passes over
-# a run whose checkpoint was written on another kind, leaving it for a session on that kind;
-# SWEEP_RESTART_OTHER_MACHINE=1 instead sets such a checkpoint aside and starts the run afresh.
+# a run whose checkpoint was written on another kind (or does not say where), leaving it for a
+# session on that kind; SWEEP_RESTART_OTHER_MACHINE=1 instead sets such a checkpoint aside
+# (<run_id>.ckpt.other-machine) and starts the run afresh.
 #
 #     sweeps/mujoco.sh --after PID   # wait for process PID to end first
 #     sweeps/mujoco.sh --dry-run     # print the next run and stop

@@ -68,5 +68,8 @@ while [ ${#pid_of[@]} -gt 0 ]; do
   done
   sleep 1
 done
+for record in "$results"/*/*.ckpt.machine; do  # a stopped worker leaves the record of a run with no checkpoint
+  [ -f "$record" ] && [ ! -f "${record%.machine}" ] && rm -f "$record"
+done
 [ "$parked" = 1 ] && echo "commit the checkpoints and the machine each was written on: git add $results/*/*.ckpt $results/*/*.ckpt.machine"
 exit 0

@@ -8,7 +8,7 @@ import pytest
 
 from cnaplib import report
 from cnaplib.__main__ import main
-from cnaplib.code_report import code_summary, describe, latest_verification
+from cnaplib.code_report import code_summary, describe, describe_machines, latest_verification, machine_counts
 from cnaplib.experiments import EXPERIMENTS, Experiment, RunSpec, load_results, reproduce, verify
 from cnaplib.experiments.provenance import PRESENTATION, code_identity, source_fingerprint
 from cnaplib.experiments.verify import (RUN_COLUMNS, compare_stored_runs, first_difference, key_changes, moved_numbers,
@@ -176,6 +176,20 @@ def test_describe_reports_the_latest_verification():
     assert describe(summary, entry).endswith("only in keys the earlier code did not record) (1 differs from a stored run that "
                                              "did not record its machine's arithmetic: another kind of machine can explain that)")
     assert describe(code_summary({}, None)) == "code: no results"
+
+
+def test_describe_names_the_kinds_of_machine_only_where_results_come_from_several():
+    def result(probe, capability="AVX2"):
+        return {"code": {"fingerprint": "f" * 64}, "environment": {} if probe is None else {"arithmetic_probe": probe, "cpu_capability": capability}}
+    one_kind = {"a": result("1" * 16), "b": result("1" * 16)}
+    assert machine_counts(one_kind) == {"AVX2 (probe 11111111)": 2}
+    assert describe_machines(machine_counts(one_kind)) == ""
+    mixed = {**one_kind, "c": result("2" * 16, "AVX512"), "d": result(None)}
+    assert describe_machines(machine_counts(mixed)) == (
+        "machines: 2 on AVX2 (probe 11111111), 1 on AVX512 (probe 22222222), 1 on a machine not recorded")
+    summary = {"n": 4, "current": 4, "other": {}, "unrecorded": {}, "machines": dict(machine_counts(mixed))}
+    assert describe(summary) == ("code: all 4 results made by the current code; "
+                                 "machines: 2 on AVX2 (probe 11111111), 1 on AVX512 (probe 22222222), 1 on a machine not recorded")
 
 
 def test_verify_says_when_the_rerun_ran_on_a_machine_that_rounds_otherwise(tmp_path, toy, capsys):
