@@ -48,15 +48,18 @@ def code_summary(results: dict[str, dict], folder: Path) -> dict:
             "machines": dict(machine_counts(results))}
 
 
+def machine_of(result: dict) -> str:
+    """The kind of machine that made a result: 'AVX2 (probe acb880ba)' (the vector instructions and
+    the first digits of :func:`cnaplib.experiments.hardware.arithmetic_probe`), or 'unrecorded' for
+    a result older than that record."""
+    env = result.get("environment") or {}
+    probe = env.get("arithmetic_probe")
+    return "unrecorded" if probe is None else f"{env.get('cpu_capability', '?')} (probe {probe[:8]})"
+
+
 def machine_counts(results: dict[str, dict]) -> Counter:
-    """How many results each kind of machine made: 'AVX2 (probe acb880ba)' (the vector instructions
-    and the first digits of :func:`cnaplib.experiments.hardware.arithmetic_probe`), or
-    'unrecorded' for a result older than that record."""
-    def kind(result: dict) -> str:
-        env = result.get("environment") or {}
-        probe = env.get("arithmetic_probe")
-        return "unrecorded" if probe is None else f"{env.get('cpu_capability', '?')} (probe {probe[:8]})"
-    return Counter(kind(r) for r in results.values())
+    """How many results each kind of machine made (:func:`machine_of`)."""
+    return Counter(machine_of(r) for r in results.values())
 
 
 def describe_machines(machines: dict[str, int]) -> str:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .code_report import code_summary, describe, latest_verification
+from .code_report import code_summary, describe, latest_verification, machine_of
 from .experiments import RESULTS_DIR, check_budget, load_results, runs_of
 from .paper import DISPLAY_NAMES
 
@@ -29,9 +29,11 @@ def available_budget(name: str, results_dir: str | Path = RESULTS_DIR) -> str:
 def curve_data(name: str, budget: str | None = None, results_dir: str | Path = RESULTS_DIR) -> dict[str, pd.DataFrame]:
     """``curves``: one line per (environment, row, seed, steps) with the mean return of the last
     100 training episodes; ``seeds``: one line per run, in (environment, row, seed) order, with its
-    ``final``, ``best-during-training`` and ``train_seconds``; ``summary``: one line per
-    (environment, row) with ``final`` and ``best-during-training`` over seeds (mean, std, n) and the
-    seeds declared."""
+    ``final``, ``best-during-training``, ``train_seconds`` and ``machine``
+    (:func:`cnaplib.code_report.machine_of`); ``summary``: one line per (environment, row) with
+    ``final`` and ``best-during-training`` over seeds (mean, std, n), the seeds declared, the mean
+    minutes a run took, and, where the figure's runs come from more than one kind of machine, which
+    kinds made each row's (``machines``): minutes are only comparable on one kind."""
     budget = available_budget(name, results_dir) if budget is None else check_budget(budget)
     results = load_results(name, budget, results_dir)
     declared: dict[tuple[str, str], int] = {}
@@ -45,8 +47,9 @@ def curve_data(name: str, budget: str | None = None, results_dir: str | Path = R
             if value is not None:
                 curves.append({"env": p["env"], "row": p["row"], "seed": p["seed"], "steps": steps, "mean_return": value})
         per_seed.append({"env": p["env"], "row": p["row"], "seed": p["seed"], "final": result["final"],
-                         "best-during-training": result["best-during-training"], "train_seconds": result.get("train_seconds")})
-    seeds = pd.DataFrame(per_seed, columns=["env", "row", "seed", "final", "best-during-training", "train_seconds"])
+                         "best-during-training": result["best-during-training"], "train_seconds": result.get("train_seconds"),
+                         "machine": machine_of(result)})
+    seeds = pd.DataFrame(per_seed, columns=["env", "row", "seed", "final", "best-during-training", "train_seconds", "machine"])
     seeds = seeds.sort_values(["env", "row", "seed"], kind="stable").reset_index(drop=True)
     lines = []
     for (env, row), n_declared in declared.items():
@@ -57,6 +60,8 @@ def curve_data(name: str, budget: str | None = None, results_dir: str | Path = R
             line[f"{metric} mean"] = values.mean() if len(values) else np.nan
             line[f"{metric} std"] = values.std(ddof=0) if len(values) > 1 else np.nan  # one seed has no spread
         line["minutes per run"] = mine.train_seconds.astype(float).mean() / 60 if len(mine) else np.nan
+        if seeds.machine.nunique() > 1:
+            line["machines"] = machine_labels(mine.machine, seeds.machine)
         lines.append(line)
     out = {"curves": pd.DataFrame(curves, columns=["env", "row", "seed", "steps", "mean_return"]),
            "seeds": seeds, "summary": pd.DataFrame(lines)}
@@ -65,6 +70,17 @@ def curve_data(name: str, budget: str | None = None, results_dir: str | Path = R
     for df in out.values():
         df.attrs.update(figure=name, budget=budget, code=code, verification=verification)
     return out
+
+
+def machine_labels(machines: pd.Series, all_machines: pd.Series) -> str:
+    """'2 AVX2 + 1 AVX512': how many of ``machines`` each kind made, each kind named by its vector
+    instructions, or by those and its probe where two kinds of ``all_machines`` share them."""
+    def short(kind: str) -> str:
+        capability = kind.split(" (")[0]
+        shared = sum(k.split(" (")[0] == capability for k in all_machines.unique()) > 1
+        return kind if shared or kind == "unrecorded" else capability
+    counts = machines.value_counts(sort=False)
+    return " + ".join(f"{n} {short(kind)}" for kind, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0] == "unrecorded"))) or "none"
 
 
 def seed_values(data: dict[str, pd.DataFrame], env: str, row: str, metric: str = "final") -> np.ndarray:

@@ -255,3 +255,29 @@ def test_the_curves_figure_names_empty_panels_and_counts_seeds_per_panel(tmp_pat
     legend = fig.axes[1].get_legend()
     assert [t.get_text() for t in legend.get_texts()] == [f"{DISPLAY_NAMES['ppo']} (2 | 0)"]
     assert "Humanoid-v5 | HumanoidStandup-v5" in legend.get_title().get_text()
+
+
+def test_the_summary_says_which_machines_made_each_row_where_several_did(tmp_path):
+    """Minutes a run are only comparable on one kind of machine: with two kinds in a figure, each row
+    names the kinds of its runs; with one kind, no column."""
+    from cnaplib.experiments.store import result_path, write_result
+
+    runs = [r for r in experiments.runs_of("figure-4.4.2", "full") if r.params["row"] in ("ppo", "manual-gaussian")]
+    machine = {("ppo", 0): ("AVX2", "a" * 16), ("ppo", 1): ("AVX512", "b" * 16), ("manual-gaussian", 0): ("AVX2", "a" * 16)}
+
+    def write(keys):
+        for run in runs:
+            key = (run.params["row"], run.params["seed"])
+            if key in keys:
+                capability, probe = machine[key]
+                write_result(result_path("figure-4.4.2", "full", run.run_id, tmp_path),
+                             {"spec": run.to_dict(), "final": 1.0, "best-during-training": 1.0, "train_seconds": 60.0,
+                              "curve": {"steps": [2048], "mean_return": [1.0]}, "train": {"episode_returns": [1.0]},
+                              "environment": {"cpu_capability": capability, "arithmetic_probe": probe}})
+
+    write([("ppo", 0), ("manual-gaussian", 0)])
+    assert "machines" not in curve_data("figure-4.4.2", "full", tmp_path)["summary"]
+    write([("ppo", 1)])
+    summary = curve_data("figure-4.4.2", "full", tmp_path)["summary"].set_index("row")
+    assert summary.loc["ppo", "machines"] == "1 AVX2 + 1 AVX512" and summary.loc["manual-gaussian", "machines"] == "1 AVX2"
+    assert summary.loc["expand-all", "machines"] == "none"
