@@ -93,6 +93,22 @@ def seed_values(data: dict[str, pd.DataFrame], env: str, row: str, metric: str =
     return mine.dropna().to_numpy()
 
 
+def written_for(arms: dict[str, np.ndarray], seeds: list[int]) -> bool:
+    """Whether the text a chapter cell checks still describes the store: the seed count of each arm
+    (``arms``, row -> values, in order) is the one the text was written for (``seeds``). Where it is
+    not, say so in the cell's output, so that a reader never takes an unchecked text for a checked
+    one (the sweep lands seeds while the book's prose waits for its next rewrite)."""
+    if len(seeds) != len(arms):
+        raise ValueError(f"seeds={seeds!r}: give one count per arm ({len(arms)}: {', '.join(arms)})")
+    counts = [len(v) for v in arms.values()]
+    if counts == list(seeds):
+        return True
+    print(f"Note: the text below was written and checked for {seeds} seeds of "
+          f"{', '.join(DISPLAY_NAMES.get(r, r) for r in arms)}; the store now holds {counts}, "
+          "so its numbers are not checked against the ones above.")
+    return False
+
+
 def draw(data: dict[str, pd.DataFrame]):
     """One figure, a panel per environment: each row's mean curve over seeds, band ± one std."""
     import matplotlib.pyplot as plt

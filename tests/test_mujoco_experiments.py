@@ -11,7 +11,7 @@ from scipy import stats
 from cnaplib import experiments, report
 from cnaplib.experiments import mujoco
 from cnaplib.figures import welch_interval
-from cnaplib.learning_curves import claim_verdicts, curve_data, save, seed_values
+from cnaplib.learning_curves import claim_verdicts, curve_data, save, seed_values, written_for
 from cnaplib.paper import DISPLAY_NAMES
 from cnaplib.ppo import PPOConfig, Rollout, make_batch, ppo_loss
 
@@ -211,6 +211,18 @@ def test_seed_values_are_one_rows_runs_in_seed_order(tmp_path):
     assert seed_values(data, "HalfCheetah-v5", "reuse-policy").size == 0  # declared, not run
     with pytest.raises(ValueError, match="metric='mean'"):
         seed_values(data, "HalfCheetah-v5", "ppo", "mean")
+
+
+def test_written_for_says_when_a_chapters_text_no_longer_matches_the_seeds(capsys):
+    """A text checked at [2, 2] seeds passes silently at [2, 2]; at [3, 2] the cell says so and names both."""
+    arms = {"manual-gaussian": np.array([1.0, 2.0]), "ppo": np.array([3.0, 4.0])}
+    assert written_for(arms, [2, 2]) and capsys.readouterr().out == ""
+    arms["manual-gaussian"] = np.array([1.0, 2.0, 5.0])
+    assert not written_for(arms, [2, 2])
+    said = capsys.readouterr().out
+    assert "[2, 2]" in said and "[3, 2]" in said and DISPLAY_NAMES["manual-gaussian"] in said
+    with pytest.raises(ValueError, match=r"seeds=\[2\]: give one count per arm \(2"):
+        written_for(arms, [2])
 
 
 def test_table_4_4_shows_cells_still_filling_but_judges_only_complete_ones(tmp_path):
