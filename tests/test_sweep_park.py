@@ -1,7 +1,8 @@
-"""sweeps/park.sh stops the MuJoCo sweep before a session ends without losing its runs' work: it
-stops each run being executed right after that run's next checkpoint, and its worker; stops a run
-that writes none at once; and leaves claims of dead processes alone. Runs here are stand-in
-processes that hold a claim and write a checkpoint when told."""
+"""sweeps/park.sh stops the MuJoCo sweep before a session ends without losing its runs' work: it stops
+each run being executed right after that run's next checkpoint, and its worker; stops a run that
+writes none at once; leaves claims of dead processes alone; and removes the record of the machine a
+run began on where that run left no checkpoint. Runs here are stand-in processes that hold a claim
+and write a checkpoint when told."""
 
 import os
 import subprocess
@@ -35,6 +36,8 @@ def test_park_stops_each_run_after_its_next_checkpoint_and_sb3_runs_at_once(tmp_
     folder = tmp_path / "figure-4.4.3"
     folder.mkdir()
     (folder / "ppo-HalfCheetah-v5-seed0.ckpt").write_bytes(b"old")
+    for run_id in ("ppo-HalfCheetah-v5-seed0", "sb3-ppo-HalfCheetah-v5-seed0"):  # the worker's records of each run's machine
+        (folder / f"{run_id}.ckpt.machine").write_text("acb880ba8f8e9946\n")
     cnap = start_run(folder, "ppo-HalfCheetah-v5-seed0")
     sb3 = start_run(folder, "sb3-ppo-HalfCheetah-v5-seed0")
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -53,7 +56,10 @@ def test_park_stops_each_run_after_its_next_checkpoint_and_sb3_runs_at_once(tmp_
         assert f"parked {folder / 'ppo-HalfCheetah-v5-seed0.ckpt'}" in out
         assert "stopped sb3-ppo-HalfCheetah-v5-seed0 (it writes no checkpoint" in out
         assert "manual-gaussian" not in out  # a dead process's claim is nobody's to stop
-        assert out.endswith(f"commit the checkpoints: git add {tmp_path}/*/*.ckpt\n")
+        assert out.endswith("commit the checkpoints and the machine each was written on: "
+                            f"git add {tmp_path}/*/*.ckpt {tmp_path}/*/*.ckpt.machine\n")
+        assert (folder / "ppo-HalfCheetah-v5-seed0.ckpt.machine").exists()  # kept beside its checkpoint
+        assert not (folder / "sb3-ppo-HalfCheetah-v5-seed0.ckpt.machine").exists()  # no checkpoint: nothing to describe
     finally:
         for proc in (cnap, sb3):
             proc.kill()
