@@ -62,7 +62,8 @@ next_run() {  # the first id of the order with no result and no live claim
     [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null && continue
     if ! same_machine "$results/full/$exp/$id.ckpt"; then
       [ "${SWEEP_RESTART_OTHER_MACHINE:-}" = 1 ] || continue
-      mv "$results/full/$exp/$id.ckpt" "$results/full/$exp/$id.ckpt.other-machine"
+      # a dry run only says what it would do: it sets nothing aside
+      [ -n "$dry" ] || mv "$results/full/$exp/$id.ckpt" "$results/full/$exp/$id.ckpt.other-machine"
     fi
     echo "$id"; return
   done < "$order"
