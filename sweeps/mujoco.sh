@@ -21,21 +21,29 @@
 # session on that kind; SWEEP_RESTART_OTHER_MACHINE=1 instead sets such a checkpoint aside
 # (<run_id>.ckpt.other-machine) and starts the run afresh.
 #
-#     sweeps/mujoco.sh --after PID   # wait for process PID to end first
-#     sweeps/mujoco.sh --dry-run     # print the next run and stop
+#     sweeps/mujoco.sh --after PID     # wait for process PID to end first
+#     sweeps/mujoco.sh --dry-run       # print the next run and stop
+#     sweeps/mujoco.sh --until 20:20   # start no run that park.sh cannot park and that would not
+#                                      # end by then (a `date -d` time; sweeps/fits.py decides)
 #
 # To stop the sweep without losing work (before a session ends): sweeps/park.sh, then commit the
 # checkpoints it lists.
 set -uo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
-after="" dry=""
+after="" dry="" until=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --after) after="$2"; shift 2 ;;
     --dry-run) dry=1; shift ;;
-    *) echo "sweeps/mujoco.sh: unknown argument '$1' (allowed: --after PID, --dry-run)" >&2; exit 2 ;;
+    --until) until="$2"; shift 2 ;;
+    *) echo "sweeps/mujoco.sh: unknown argument '$1' (allowed: --after PID, --dry-run, --until TIME)" >&2; exit 2 ;;
   esac
 done
+if [ -n "$until" ]; then
+  deadline=$(date -d "$until" +%s 2>/dev/null) || {
+    echo "sweeps/mujoco.sh: --until '$until' is not a time that 'date -d' reads (e.g. 20:20, or '2026-12-24 20:20')" >&2; exit 2; }
+  [ "$deadline" -gt "$(date +%s)" ] || { echo "sweeps/mujoco.sh: --until '$until' is already past" >&2; exit 2; }
+fi
 order="$repo/sweeps/mujoco-order.txt" results="$repo/results" python="$repo/.venv/bin/python"
 [ -x "$python" ] || { echo "sweeps/mujoco.sh: $python is missing: run 'make venv' first" >&2; exit 2; }
 worktree="${SWEEP_WORKTREE:-/tmp/cnap-sweep-$(git -C "$repo" rev-parse --short HEAD)}"
@@ -60,6 +68,9 @@ next_run() {  # the first id of the order with no result and no live claim
     [ -f "$results/full/$exp/$id.json" ] && continue
     pid=$(cat "$results/full/$exp/$id.lock" 2>/dev/null)
     [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null && continue
+    if [ -n "$until" ] && ! "$python" "$repo/sweeps/fits.py" "$id" $((deadline - $(date +%s))) "$probe"; then
+      continue  # it could not be parked, and would not end in time
+    fi
     if ! same_machine "$results/full/$exp/$id.ckpt"; then
       [ "${SWEEP_RESTART_OTHER_MACHINE:-}" = 1 ] || continue
       # a dry run only says what it would do: it sets nothing aside

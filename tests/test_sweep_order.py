@@ -54,3 +54,62 @@ def test_the_worker_resumes_a_checkpoint_only_on_the_kind_of_machine_that_wrote_
     assert (folder / f"{ids[0]}.ckpt").exists()
     assert _next_run(tmp_path, ids, "bbbb", {"SWEEP_RESTART_OTHER_MACHINE": "1"}) == ids[0]  # or start it afresh here
     assert not (folder / f"{ids[0]}.ckpt").exists() and (folder / f"{ids[0]}.ckpt.other-machine").read_bytes() == b"state"
+
+
+def test_a_dry_run_sets_no_checkpoint_aside(tmp_path):
+    folder = tmp_path / "full" / "figure-4.4.2"
+    folder.mkdir(parents=True)
+    ids = ["ppo-Swimmer-v5-seed0"]
+    (folder / f"{ids[0]}.ckpt").write_bytes(b"state")
+    (folder / f"{ids[0]}.ckpt.machine").write_text("aaaa\n")
+    assert _next_run(tmp_path, ids, "bbbb", {"SWEEP_RESTART_OTHER_MACHINE": "1", "dry": "1"}) == ids[0]
+    assert (folder / f"{ids[0]}.ckpt").read_bytes() == b"state"
+
+
+def _fits():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("fits", ORDER.parent / "fits.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_only_runs_that_cannot_be_parked_must_finish_in_their_session():
+    fits = _fits()
+    declared = [r.run_id for name in mujoco.FIGURES for r in runs_of(name, "full")]
+    must = {i for i in declared if fits.must_finish(i)}
+    assert "sb3-ppo-Swimmer-v5-seed0" in must and "reuse-policy-HumanoidStandup-v5-seed3" in must
+    assert "manual-gaussian-Humanoid-v5-seed0" in must
+    assert must.isdisjoint({"ppo-Humanoid-v5-seed0", "manual-gaussian-HalfCheetah-v5-seed0", "expand-all-Swimmer-v5-seed1"})
+
+
+def test_a_run_fits_by_the_slowest_stored_run_of_its_setting_on_the_same_kind_of_machine(tmp_path):
+    import json
+
+    fits = _fits()
+    folder = tmp_path / "figure-4.4.4"
+    folder.mkdir()
+    for seed, seconds, probe in ((0, 3000.0, "aaaa"), (1, 2000.0, "bbbb"), (2, 2500.0, "bbbb")):
+        (folder / f"sb3-ppo-Humanoid-v5-seed{seed}.json").write_text(json.dumps(
+            {"wall_seconds": seconds, "train_seconds": seconds - 10, "environment": {"arithmetic_probe": probe}}))
+    assert sorted(fits.stored_seconds("sb3-ppo-Humanoid-v5-seed3", "bbbb", tmp_path)) == [2000.0, 2500.0]
+    assert sorted(fits.stored_seconds("sb3-ppo-Humanoid-v5-seed3", "cccc", tmp_path)) == [2000.0, 2500.0, 3000.0]  # none from this kind: all
+    assert fits.stored_seconds("sb3-ppo-HumanoidStandup-v5-seed3", "bbbb", tmp_path) == []
+    fits.RESULTS = tmp_path
+    assert fits.main(["sb3-ppo-Humanoid-v5-seed3", str(2500 * fits.SAFETY + 1), "bbbb"]) == 0
+    assert fits.main(["sb3-ppo-Humanoid-v5-seed3", str(2500 * fits.SAFETY - 1), "bbbb"]) == 1
+    assert fits.main(["sb3-ppo-HumanoidStandup-v5-seed3", "1e9", "bbbb"]) == 1  # never timed: nothing says it fits
+    assert fits.main(["ppo-Humanoid-v5-seed3", "0", "bbbb"]) == 0  # can be parked: start it whatever the time
+    assert fits.main(["ppo-Humanoid-v5-seed3", "soon"]) == 2
+
+
+def test_with_a_deadline_the_worker_passes_over_a_run_it_could_neither_finish_nor_park(tmp_path):
+    import sys
+    import time
+
+    ids = ["sb3-ppo-Humanoid-v5-seed4", "ppo-Humanoid-v5-seed4"]
+    (tmp_path / "full" / "figure-4.4.4").mkdir(parents=True)
+    soon = {"until": "soon", "deadline": str(int(time.time()) + 100), "python": sys.executable, "repo": str(ORDER.parents[1])}
+    assert _next_run(tmp_path, ids, "aaaa") == ids[0]
+    assert _next_run(tmp_path, ids, "aaaa", soon) == ids[1]  # SB3 writes no checkpoint, and no run takes 100 s
