@@ -90,6 +90,8 @@ while true; do
   echo "$probe" > "$ckpt.machine"
   (cd "$worktree" && "$python" -m cnaplib reproduce "$exp" --budget full --runs "$id" --results-dir "$results" --quiet)
   echo "$(date -u +%FT%T) end $exp $id rc=$?"
-  [ -f "$ckpt" ] || rm -f "$ckpt.machine"  # finished (or refused): no checkpoint to describe
+  # finished: no checkpoint to describe; refused because another worker had just claimed it: that one's
+  pid=$(cat "$results/full/$exp/$id.lock" 2>/dev/null)
+  [ -f "$ckpt" ] || { [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null; } || rm -f "$ckpt.machine"
   sleep 5  # a run refused at once (claimed meanwhile, say) must not spin
 done
