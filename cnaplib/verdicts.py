@@ -45,7 +45,8 @@ results at all ``n = 0`` and ``ours`` NaN.
 
 ``n`` counts a claim's values: test graphs, or seeds (for a comparison, those of the smaller arm).
 Budget: a claim uses the full budget where every run it needs has a full-budget result, else the
-quick one (column ``budget``). :func:`likely_reason` explains each *not reproduced* from results.
+quick one (column ``budget``); a curve claim of section 4.4 uses it once both its arms have
+:data:`MIN_FULL_SEEDS` full-budget seeds (the MuJoCo set takes several sessions to finish). :func:`likely_reason` explains each *not reproduced* from results.
 """
 
 from __future__ import annotations
@@ -76,6 +77,8 @@ COMPARISON_TABLES = ("table-4.2.1", "table-4.3.1", "table-4.3.2", "table-4.3.3")
 EXTRA_SEEDS_LABEL = "extra seeds "
 """the protocol prefix of claims measured over more seeds than the dissertation's five
 (:mod:`cnaplib.experiments.more_seeds`)"""
+MIN_FULL_SEEDS = 2
+"""full-budget seeds a curve claim needs in each arm before it is judged on them (an interval needs two)"""
 BASELINE = "ppo"
 """the dissertation's baseline row"""
 SEPARATE = "-separate"
@@ -265,7 +268,6 @@ def _r2_claims(results_dir, budget: str | None) -> list[dict]:
 
 
 def _curve_claims(results_dir, budget: str | None) -> list[dict]:
-    from .experiments.mujoco import SEEDS
     from .learning_curves import claim_verdicts
 
     budgets = ("full", "quick") if budget is None else (budget,)
@@ -275,8 +277,11 @@ def _curve_claims(results_dir, budget: str | None) -> list[dict]:
         for b in budgets:
             line = tables[b].iloc[i]
             n = min(int(k) for k in line["n"].split(" / "))
-            if budget is not None or b == "quick" or n >= len(SEEDS["full"]):
-                break  # full only where every seed of both arms has a full-budget result
+            # A MuJoCo run takes an hour and the set several sessions, so a curve claim takes the
+            # full budget as soon as both arms have the two seeds an interval needs (n says how many
+            # of the five); a quick run of a few thousand steps says nothing about a full one.
+            if budget is not None or b == "quick" or n >= MIN_FULL_SEEDS:
+                break
         lines.append(_line(claim=f"{line['claim']}, {claim.env}", source=claim.figure.replace("figure-", "Figure "),
                            paper=math.nan, ours=line["difference"], ci_low=line["low"], ci_high=line["high"], n=n,
                            verdict=CURVE_VERDICTS[line["verdict"]], protocol="final (Welch interval)", budget=b,
