@@ -46,7 +46,8 @@ results at all ``n = 0`` and ``ours`` NaN.
 ``n`` counts a claim's values: test graphs, or seeds (for a comparison, those of the smaller arm).
 Budget: a claim uses the full budget where every run it needs has a full-budget result, else the
 quick one (column ``budget``); a curve claim of section 4.4 uses it once both its arms have
-:data:`MIN_FULL_SEEDS` full-budget seeds (the MuJoCo set takes several sessions to finish). :func:`likely_reason` explains each *not reproduced* from results.
+:data:`MIN_FULL_SEEDS` full-budget seeds (the MuJoCo set takes several sessions to finish).
+:func:`likely_reason` explains each *not reproduced* from results.
 """
 
 from __future__ import annotations

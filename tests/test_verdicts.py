@@ -247,16 +247,16 @@ def test_a_variant_table_in_report_tables_adds_its_protocol(tmp_path, monkeypatc
 
 
 def test_a_curve_claim_takes_the_full_budget_once_each_arm_has_two_seeds(tmp_path):
-    """Three full seeds of PPO and Manual-Gaussian on Humanoid: judged on them; one Reuse-Policy seed: not yet."""
+    """Three full seeds of PPO and Manual-Gaussian on Humanoid: judged on them; one Reuse-Policy seed:
+    not yet (the quick budget, which has no results here)."""
     from cnaplib.experiments.store import write_result
 
     kept = {"ppo": (0, 1, 2), "manual-gaussian": (0, 1, 2), "reuse-policy": (0,)}
-    finals = {}
     for run in runs_of("figure-4.4.4", "full"):
         p = run.params
         if p["env"] != "Humanoid-v5" or p["seed"] not in kept.get(p["row"], ()):
             continue
-        final = finals[p["row"], p["seed"]] = 500.0 + 10.0 * p["seed"] + (50.0 if p["row"] == "manual-gaussian" else 0.0)
+        final = 500.0 + 10.0 * p["seed"] + (50.0 if p["row"] == "manual-gaussian" else 0.0)
         record = {"spec": run.to_dict(), "final": final, "best-during-training": final,
                   "curve": {"steps": [2048], "mean_return": [final]}, "train": {"episode_returns": [final]}}
         write_result(result_path("figure-4.4.4", "full", run.run_id, tmp_path), record)
@@ -264,7 +264,7 @@ def test_a_curve_claim_takes_the_full_budget_once_each_arm_has_two_seeds(tmp_pat
     humanoid = df[(df.kind == "curve") & (df.column == "Humanoid-v5")].set_index("row")
     mg = humanoid.loc["manual-gaussian"]
     assert (mg.budget, mg.n) == ("full", 3) and mg.ours == pytest.approx(50.0)
-    assert mg.verdict == "reproduced"  # the same +50 in every seed: Welch's interval is a point
+    assert mg.verdict == "reproduced" and mg.ci_low > 0  # +50 against a spread of 10 a seed in each arm
     reuse = humanoid.loc["reuse-policy"]
     assert (reuse.budget, reuse.n, reuse.verdict) == ("quick", 0, "inconclusive")  # one full seed: no interval
     assert verdicts.MIN_FULL_SEEDS == 2
