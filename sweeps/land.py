@@ -23,7 +23,6 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-FULL = REPO / "results" / "full"
 EXPERIMENTS = ("figure-4.4.2", "figure-4.4.3", "figure-4.4.4")
 
 
